@@ -1,0 +1,105 @@
+//! Command-line parsing and dispatch (native only).
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+use armsight::headless::{self, RunOptions};
+use armsight::scenario::{DEFAULT_SCENARIO, Scenario};
+
+/// A robot-vision simulator: a 4-joint arm, two cameras, segmentation, triangulation, joint
+/// estimation and Jacobian IK.
+#[derive(Parser, Debug)]
+#[command(name = "armsight", version, about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Option<Command>,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Open the visual sim in a window (the default).
+    View {
+        /// A built-in scenario name or a scenario file.
+        #[arg(default_value = DEFAULT_SCENARIO)]
+        scenario: String,
+        /// A robot description file instead of the built-in ivr2021.
+        #[arg(long)]
+        robot: Option<PathBuf>,
+    },
+    /// Run a scenario headless and write timeseries.csv and summary.json.
+    Run {
+        /// A built-in scenario name (vision1, vision2, all4, fk-check, ik-follow) or a scenario file.
+        scenario: String,
+        /// Sim seconds to run instead of the scenario's duration.
+        #[arg(long, allow_hyphen_values = true)]
+        duration: Option<f64>,
+        /// Output folder.
+        #[arg(long, default_value = "out")]
+        out: PathBuf,
+        /// A robot description file instead of the built-in ivr2021.
+        #[arg(long)]
+        robot: Option<PathBuf>,
+        /// Draw no progress bar.
+        #[arg(long)]
+        quiet: bool,
+    },
+}
+
+pub fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command.unwrap_or(Command::View {
+        scenario: DEFAULT_SCENARIO.into(),
+        robot: None,
+    }) {
+        Command::View { scenario, robot } => view(&scenario, robot),
+        Command::Run {
+            scenario,
+            duration,
+            out,
+            robot,
+            quiet,
+        } => run(RunOptions {
+            scenario,
+            duration,
+            out,
+            robot,
+            progress: !quiet,
+        }),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(message) => {
+            eprintln!("armsight: error: {message}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn view(scenario: &str, robot: Option<PathBuf>) -> Result<(), String> {
+    let robot = headless::load_robot(robot.as_deref()).map_err(|e| e.to_string())?;
+    let scenario = Scenario::resolve(scenario, &robot).map_err(|e| e.to_string())?;
+    armsight::ui::window_app(robot, scenario).run();
+    Ok(())
+}
+
+fn run(options: RunOptions) -> Result<(), String> {
+    let summary = headless::run(&options).map_err(|e| e.to_string())?;
+    println!(
+        "{}: {:.1} sim s in {:.1} wall s ({:.1}x real time), {} physics steps",
+        summary.scenario,
+        summary.sim_s,
+        summary.wall_s,
+        summary.realtime_factor,
+        summary.physics_steps
+    );
+    for (joint, t) in &summary.physics_tracking {
+        println!(
+            "  {joint}: physics vs command rms {:.5} rad, max {:.5} rad, within limits: {}",
+            t.rms_err, t.max_abs_err, t.within_limits
+        );
+    }
+    println!("wrote {}", options.out.display());
+    Ok(())
+}

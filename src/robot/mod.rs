@@ -1,0 +1,7 @@
+//! The robot: its description as data, and its kinematics. Pure maths, no Bevy.
+
+pub mod description;
+pub mod kinematics;
+
+pub use description::{DescriptionError, RobotDescription};
+pub use kinematics::{ArmPose, IkOptions, IkSolution, Kinematics, LinkPoint};

@@ -1,0 +1,73 @@
+//! The Record stage: one row per captured frame pair of everything a report needs.
+
+use bevy::prelude::*;
+
+use super::arm::{JointCommand, JointState, RobotJoint, TargetSphere};
+use super::frame::bevy_to_robot_point;
+use super::{RobotModel, SimClock};
+use crate::PipelineStage;
+
+/// One recorded instant.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RecordRow {
+    /// Sim time (s).
+    pub time: f64,
+    /// Commanded joint angles, in joint order (rad).
+    pub commanded: Vec<f64>,
+    /// True joint angles from physics, in joint order (rad). Ground truth.
+    pub truth: Vec<f64>,
+    /// End effector position from the true angles, robot frame (m). Ground truth.
+    pub end_effector: [f64; 3],
+    /// The target's true position, robot frame (m), if there is a target. Ground truth.
+    pub target: Option<[f64; 3]>,
+}
+
+/// Every row recorded so far in this run.
+#[derive(Resource, Clone, Debug, Default)]
+pub struct RunRecord {
+    /// Rows in time order.
+    pub rows: Vec<RecordRow>,
+}
+
+/// Adds the Record stage's system.
+pub struct RecordPlugin;
+
+impl Plugin for RecordPlugin {
+    fn build(&self, app: &mut App) {
+        app.init_resource::<RunRecord>().add_systems(
+            FixedUpdate,
+            record_row
+                .run_if(|clock: Res<SimClock>| clock.is_capture_step())
+                .in_set(PipelineStage::Record),
+        );
+    }
+}
+
+/// Appends this step's row.
+pub fn record_row(
+    clock: Res<SimClock>,
+    model: Res<RobotModel>,
+    joints: Query<(&RobotJoint, &JointCommand, &JointState)>,
+    target: Query<&Transform, With<TargetSphere>>,
+    mut record: ResMut<RunRecord>,
+) {
+    let n = model.description.joints.len();
+    let mut commanded = vec![0.0; n];
+    let mut truth = vec![0.0; n];
+    for (joint, command, state) in &joints {
+        commanded[joint.index] = command.angle;
+        truth[joint.index] = state.angle;
+    }
+    let end_effector = model.kinematics.end_effector(&truth).coords.into();
+    let target = target
+        .iter()
+        .next()
+        .map(|t| bevy_to_robot_point(t.translation).coords.into());
+    record.rows.push(RecordRow {
+        time: clock.time(),
+        commanded,
+        truth,
+        end_effector,
+        target,
+    });
+}

@@ -1,0 +1,112 @@
+//! The `armsight` command as a user runs it: good runs write their files, bad input fails clearly.
+
+use std::process::Command;
+
+fn armsight(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_armsight"))
+        .args(args)
+        .output()
+        .expect("the binary runs")
+}
+
+fn temp_dir(name: &str) -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("armsight-test-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    dir
+}
+
+#[test]
+fn run_writes_timeseries_and_summary() {
+    let out = temp_dir("run");
+    let o = armsight(&[
+        "run",
+        "vision1",
+        "--duration",
+        "2",
+        "--quiet",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    for key in ["scenario", "sim_s", "wall_s", "captured_frames"] {
+        assert!(summary.get(key).is_some(), "summary lacks `{key}`");
+    }
+    assert_eq!(summary["scenario"], "vision1");
+    assert!((summary["sim_s"].as_f64().unwrap() - 2.0).abs() < 1e-9);
+    let csv = std::fs::read_to_string(out.join("timeseries.csv")).unwrap();
+    let mut lines = csv.lines();
+    let header = lines.next().unwrap();
+    assert!(header.starts_with("time,joint1_cmd,"), "{header}");
+    assert!(header.contains("joint4_true"), "{header}");
+    // 2 s at 30 Hz: one row per captured instant.
+    assert_eq!(lines.count(), 60);
+    std::fs::remove_dir_all(&out).unwrap();
+}
+
+fn fails_with(args: &[&str], needle: &str) {
+    let o = armsight(args);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success(), "{args:?} should fail");
+    assert!(
+        stderr.contains(needle),
+        "{args:?}: `{needle}` not in: {stderr}"
+    );
+    assert!(!stderr.contains("panicked"), "{args:?} panicked: {stderr}");
+}
+
+#[test]
+fn bad_input_fails_clearly_without_panic() {
+    let out = temp_dir("bad");
+    let out = out.to_str().unwrap();
+    fails_with(
+        &["run", "no-such-scenario", "--out", out],
+        "no scenario `no-such-scenario`",
+    );
+    fails_with(
+        &["run", "vision1", "--duration", "-3", "--out", out],
+        "--duration",
+    );
+
+    let dir = temp_dir("files");
+    std::fs::create_dir_all(&dir).unwrap();
+    let scenario = dir.join("typo.ron");
+    std::fs::write(
+        &scenario,
+        "(name: \"typo\", duration: 1.0, joints: Signals({}), lightin_ramp: false)",
+    )
+    .unwrap();
+    fails_with(
+        &["run", scenario.to_str().unwrap(), "--out", out],
+        "lightin_ramp",
+    );
+
+    let robot = dir.join("robot.ron");
+    let text =
+        armsight::robot::description::DEFAULT_ROBOT_RON.replace("radius: 0.7", "radius: -0.7");
+    std::fs::write(&robot, text).unwrap();
+    fails_with(
+        &[
+            "run",
+            "vision1",
+            "--robot",
+            robot.to_str().unwrap(),
+            "--out",
+            out,
+        ],
+        "markers[0].radius",
+    );
+    fails_with(
+        &[
+            "run",
+            "vision1",
+            "--robot",
+            "/no/such/robot.ron",
+            "--out",
+            out,
+        ],
+        "/no/such/robot.ron",
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
