@@ -78,6 +78,16 @@ pub fn main() -> ExitCode {
 }
 
 fn view(scenario: &str, robot: Option<PathBuf>) -> Result<(), String> {
+    if cfg!(target_os = "linux")
+        && std::env::var_os("DISPLAY").is_none()
+        && std::env::var_os("WAYLAND_DISPLAY").is_none()
+    {
+        return Err(
+            "no display to open a window on (neither DISPLAY nor WAYLAND_DISPLAY is set); \
+             run a scenario headless instead: armsight run vision1 --out out/vision1"
+                .into(),
+        );
+    }
     let robot = headless::load_robot(robot.as_deref()).map_err(|e| e.to_string())?;
     let scenario = Scenario::resolve(scenario, &robot).map_err(|e| e.to_string())?;
     armsight::ui::window_app(robot, scenario).run();

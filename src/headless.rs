@@ -72,7 +72,17 @@ pub fn simulation_app(robot: RobotDescription, scenario: Scenario) -> App {
     .insert_resource(TimeUpdateStrategy::ManualDuration(step));
     app.finish();
     app.cleanup();
+    single_threaded(&mut app);
     app
+}
+
+/// Runs every schedule of the main world on the calling thread. A physics step is far shorter than
+/// the cost of waking worker threads for it (measured: 2 ms per step multi-threaded on 2 cores).
+pub fn single_threaded(app: &mut App) {
+    let mut schedules = app.world_mut().resource_mut::<Schedules>();
+    for (_, schedule) in schedules.iter_mut() {
+        schedule.set_executor(bevy::ecs::schedule::SingleThreadedExecutor::new());
+    }
 }
 
 /// Advances `app` until the sim clock reaches `steps`, calling `progress` with the step count.

@@ -83,7 +83,7 @@ fn simulate(name: &str, seconds: f64) -> Stats {
 }
 
 fn check(name: &str) {
-    let stats = simulate(name, 20.0);
+    let stats = simulate(name, 120.0);
     eprintln!(
         "{name}: rms {:?} max {:?} worst marker {:.2e} m",
         stats.rms, stats.max, stats.worst_marker_m

@@ -85,6 +85,8 @@ pub fn spawn_arm(mut commands: Commands, model: Res<RobotModel>, scenario: Res<A
                 RigidBody::Dynamic
             },
             Sleeping::disabled(),
+            // So that visible children (meshes, markers) inherit visibility through the link.
+            Visibility::default(),
         ));
         if !is_root {
             entity.insert(AdditionalMassProperties::MassProperties(MassProperties {

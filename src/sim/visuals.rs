@@ -32,8 +32,7 @@ pub fn dress_scene(
     markers: Query<(Entity, &Marker)>,
     target: Query<Entity, With<TargetSphere>>,
     scenario: Res<super::ActiveScenario>,
-    mut meshes: ResMut<Assets<Mesh>>,
-    mut materials: ResMut<Assets<StandardMaterial>>,
+    (mut meshes, mut materials): (ResMut<Assets<Mesh>>, ResMut<Assets<StandardMaterial>>),
 ) {
     let robot = &model.description;
     let matte = |materials: &mut Assets<StandardMaterial>, c: Rgb| {

@@ -73,8 +73,8 @@ struct Readout;
 
 fn spawn_viewer(mut commands: Commands) {
     let orbit = OrbitCamera {
-        focus: nalgebra::Point3::new(0.0, 0.0, 4.5),
-        distance: 30.0,
+        focus: nalgebra::Point3::new(0.0, 0.0, 5.0),
+        distance: 24.0,
         yaw: -0.6,
         pitch: 0.35,
     };
