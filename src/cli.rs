@@ -44,10 +44,17 @@ enum Command {
         /// Draw no progress bar.
         #[arg(long)]
         quiet: bool,
+        /// Physics only: render no camera frames (much faster).
+        #[arg(long)]
+        no_capture: bool,
+        /// Write every N-th camera frame pair as PNG into DIR/frames/.
+        #[arg(long, value_name = "N")]
+        save_frames: Option<u64>,
     },
 }
 
 pub fn main() -> ExitCode {
+    explain_missing_adapter();
     let cli = Cli::parse();
     let result = match cli.command.unwrap_or(Command::View {
         scenario: DEFAULT_SCENARIO.into(),
@@ -60,12 +67,16 @@ pub fn main() -> ExitCode {
             out,
             robot,
             quiet,
+            no_capture,
+            save_frames,
         } => run(RunOptions {
             scenario,
             duration,
             out,
             robot,
             progress: !quiet,
+            capture: !no_capture,
+            save_frames,
         }),
     };
     match result {
@@ -110,6 +121,34 @@ fn run(options: RunOptions) -> Result<(), String> {
             t.rms_err, t.max_abs_err, t.within_limits
         );
     }
+    println!(
+        "  {} camera frame pairs ({:.1} pairs per wall second)",
+        summary.captured_frames,
+        summary.captured_frames as f64 / summary.wall_s.max(1e-9)
+    );
     println!("wrote {}", options.out.display());
     Ok(())
+}
+
+/// Bevy panics when no graphics adapter exists; say so in one line and exit non-zero instead.
+fn explain_missing_adapter() {
+    let default_hook = std::panic::take_hook();
+    std::panic::set_hook(Box::new(move |info| {
+        let message = info
+            .payload()
+            .downcast_ref::<String>()
+            .map(String::as_str)
+            .or_else(|| info.payload().downcast_ref::<&str>().copied())
+            .unwrap_or("");
+        let lower = message.to_lowercase();
+        if lower.contains("adapter") || lower.contains("gpu") {
+            eprintln!(
+                "armsight: error: no graphics adapter to render with ({message}); install a Vulkan \
+                 driver (for software rendering: apt-get install mesa-vulkan-drivers), or run \
+                 physics only with --no-capture"
+            );
+            std::process::exit(3);
+        }
+        default_hook(info);
+    }));
 }

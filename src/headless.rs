@@ -9,8 +9,16 @@ use bevy::time::TimeUpdateStrategy;
 use crate::report::{self, ReportError, Summary};
 use crate::robot::{DescriptionError, RobotDescription};
 use crate::scenario::{Scenario, ScenarioError};
+use bevy::render::RenderPlugin;
+use bevy::window::ExitCondition;
+use bevy::winit::WinitPlugin;
+
+use crate::sim::capture::{CameraRig, CaptureQueue, CapturePlugin, CpuFrame, CurrentFrames};
+use crate::sim::light::LightPlugin;
 use crate::sim::record::RunRecord;
+use crate::sim::visuals::SceneVisualsPlugin;
 use crate::sim::{SimClock, SimulationPlugin};
+use crate::vision::CameraSpec;
 
 /// What to run and where to write it.
 #[derive(Clone, Debug)]
@@ -25,6 +33,10 @@ pub struct RunOptions {
     pub robot: Option<PathBuf>,
     /// Whether to draw a progress bar on the terminal.
     pub progress: bool,
+    /// Whether to render the cameras (off: physics only, no frames).
+    pub capture: bool,
+    /// Write every N-th frame pair as PNG into `out/frames/`.
+    pub save_frames: Option<u64>,
 }
 
 /// Why a run could not be done.
@@ -50,6 +62,14 @@ pub enum RunError {
     /// A report file could not be written.
     #[error(transparent)]
     Report(#[from] ReportError),
+    /// A camera frame could not be written.
+    #[error("{file}: cannot write the frame: {message}")]
+    Frame {
+        /// The file.
+        file: PathBuf,
+        /// What went wrong.
+        message: String,
+    },
 }
 
 /// Loads the robot description: the given file, or the built-in one.
@@ -74,6 +94,80 @@ pub fn simulation_app(robot: RobotDescription, scenario: Scenario) -> App {
     app.cleanup();
     single_threaded(&mut app);
     app
+}
+
+/// A windowless app that simulates `scenario` and renders both cameras at its capture rate into
+/// CPU frames (see [`crate::sim::capture`]), one fixed step per `update()`, in sim time.
+pub fn rendering_app(robot: RobotDescription, scenario: Scenario) -> App {
+    let step = Duration::from_secs_f64(scenario.timestep());
+    let specs = CameraSpec::spec_pair(scenario.capture_width, scenario.capture_height).to_vec();
+    let mut app = App::new();
+    app.add_plugins(
+        DefaultPlugins
+            .set(WindowPlugin {
+                primary_window: None,
+                exit_condition: ExitCondition::DontExit,
+                ..default()
+            })
+            .set(RenderPlugin {
+                // Every pipeline is ready for the first frame: no blank first frames.
+                synchronous_pipeline_compilation: true,
+                ..default()
+            })
+            .disable::<WinitPlugin>(),
+    )
+    .insert_resource(ClearColor(Color::srgb(0.62, 0.72, 0.85)))
+    .add_plugins((
+        SimulationPlugin { robot, scenario },
+        SceneVisualsPlugin,
+        CapturePlugin { specs },
+        LightPlugin,
+    ))
+    .insert_resource(TimeUpdateStrategy::ManualDuration(step));
+    app.finish();
+    app.cleanup();
+    single_threaded(&mut app);
+    app
+}
+
+/// Renders without advancing sim time until every requested frame has been read back (or
+/// `max_updates` updates have passed); returns the pairs that arrived.
+pub fn drain_frames(app: &mut App, max_updates: usize) -> Vec<Vec<CpuFrame>> {
+    app.insert_resource(TimeUpdateStrategy::ManualDuration(Duration::ZERO));
+    for _ in 0..max_updates {
+        if app.world().resource::<CaptureQueue>().in_flight() == 0 {
+            break;
+        }
+        app.update();
+    }
+    let mut current = std::mem::take(&mut app.world_mut().resource_mut::<CurrentFrames>().pairs);
+    current.extend(app.world_mut().resource_mut::<CaptureQueue>().arrived.drain(..));
+    current
+}
+
+/// Takes the frame pairs the Capture stage handed on in the last update.
+pub fn take_current_frames(app: &mut App) -> Vec<Vec<CpuFrame>> {
+    app.world_mut()
+        .get_resource_mut::<CurrentFrames>()
+        .map(|mut c| std::mem::take(&mut c.pairs))
+        .unwrap_or_default()
+}
+
+/// Writes a frame as `dir/<camera name>_<frame number>.png`.
+pub fn save_frame(dir: &Path, camera_name: &str, frame: &CpuFrame) -> Result<PathBuf, RunError> {
+    let file = dir.join(format!("{camera_name}_{:06}.png", frame.frame));
+    image::save_buffer(
+        &file,
+        &frame.rgba,
+        frame.width,
+        frame.height,
+        image::ExtendedColorType::Rgba8,
+    )
+    .map_err(|e| RunError::Frame {
+        file: file.clone(),
+        message: e.to_string(),
+    })?;
+    Ok(file)
 }
 
 /// Runs every schedule of the main world on the calling thread. A physics step is far shorter than
@@ -113,8 +207,38 @@ pub fn run(options: &RunOptions) -> Result<Summary, RunError> {
     let physics_hz = scenario.physics_hz;
     let name = scenario.name.clone();
 
+    let frames_dir = options.out.join("frames");
+    if options.save_frames.is_some() {
+        std::fs::create_dir_all(&frames_dir).map_err(|source| RunError::OutDir {
+            dir: frames_dir.clone(),
+            source,
+        })?;
+    }
+
     let started = Instant::now();
-    let mut app = simulation_app(robot.clone(), scenario);
+    let mut app = if options.capture {
+        rendering_app(robot.clone(), scenario)
+    } else {
+        simulation_app(robot.clone(), scenario)
+    };
+    let camera_names: Vec<String> = app
+        .world()
+        .get_resource::<CameraRig>()
+        .map(|rig| rig.specs.iter().map(|s| s.name.clone()).collect())
+        .unwrap_or_default();
+    let mut save_error = None;
+    let mut save = |pairs: Vec<Vec<CpuFrame>>| {
+        let Some(every) = options.save_frames else {
+            return;
+        };
+        for pair in pairs {
+            for frame in pair.iter().filter(|f| f.frame.is_multiple_of(every.max(1))) {
+                if let Err(e) = save_frame(&frames_dir, &camera_names[frame.camera], frame) {
+                    save_error.get_or_insert(e);
+                }
+            }
+        }
+    };
     let bar = if options.progress {
         indicatif::ProgressBar::new(steps)
     } else {
@@ -128,13 +252,25 @@ pub fn run(options: &RunOptions) -> Result<Summary, RunError> {
         .progress_chars("=> "),
     );
     bar.set_prefix(name.clone());
-    run_steps(&mut app, steps, |done| {
-        if done.is_multiple_of(120) || done == steps {
+    loop {
+        let done = app.world().resource::<SimClock>().step;
+        if done.is_multiple_of(30) || done == steps {
             bar.set_position(done);
             bar.set_message(format!("{:.1}/{:.1}", done as f64 / physics_hz, duration));
         }
-    });
+        if done >= steps {
+            break;
+        }
+        app.update();
+        save(take_current_frames(&mut app));
+    }
+    if options.capture {
+        save(drain_frames(&mut app, 100));
+    }
     bar.finish_and_clear();
+    if let Some(e) = save_error {
+        return Err(e);
+    }
     let wall_s = started.elapsed().as_secs_f64();
 
     let clock = *app.world().resource::<SimClock>();
@@ -145,7 +281,10 @@ pub fn run(options: &RunOptions) -> Result<Summary, RunError> {
         robot: robot.name.clone(),
         sim_s,
         wall_s,
-        captured_frames: 0,
+        captured_frames: app
+            .world()
+            .get_resource::<CaptureQueue>()
+            .map_or(0, |q| q.pairs_completed),
         physics_steps: clock.step,
         physics_hz,
         realtime_factor: if wall_s > 0.0 { sim_s / wall_s } else { 0.0 },

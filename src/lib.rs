@@ -7,6 +7,7 @@
 pub mod robot;
 pub mod scenario;
 pub mod sim;
+pub mod vision;
 
 #[cfg(not(target_arch = "wasm32"))]
 pub mod headless;

@@ -185,6 +185,12 @@ pub struct Scenario {
     /// Camera frame pairs per sim second.
     #[serde(default = "default_capture_hz")]
     pub capture_hz: f64,
+    /// Width of each camera image (px).
+    #[serde(default = "default_image_size")]
+    pub capture_width: u32,
+    /// Height of each camera image (px).
+    #[serde(default = "default_image_size")]
+    pub capture_height: u32,
     /// Whether the ambient light ramps as a triangle wave (SPEC's deliberate disturbance).
     #[serde(default = "default_true")]
     pub lighting_ramp: bool,
@@ -203,6 +209,9 @@ fn default_physics_hz() -> f64 {
 }
 fn default_capture_hz() -> f64 {
     30.0
+}
+fn default_image_size() -> u32 {
+    800
 }
 fn default_true() -> bool {
     true
@@ -303,6 +312,11 @@ impl Scenario {
         positive(self.duration, "duration")?;
         positive(self.physics_hz, "physics_hz")?;
         positive(self.capture_hz, "capture_hz")?;
+        for (size, field) in [(self.capture_width, "capture_width"), (self.capture_height, "capture_height")] {
+            if !(16..=4096).contains(&size) {
+                return Err((field.into(), format!("must be 16 to 4096 pixels, got {size}")));
+            }
+        }
         if self.capture_hz > self.physics_hz {
             return Err((
                 "capture_hz".into(),

@@ -1,8 +1,10 @@
 //! ECS glue: the arm's entities, physics, the drive and the record, as plugins around the pure maths.
 
 pub mod arm;
+pub mod capture;
 pub mod drive;
 pub mod frame;
+pub mod light;
 pub mod physics;
 pub mod record;
 pub mod visuals;

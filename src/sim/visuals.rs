@@ -77,7 +77,7 @@ pub fn dress_scene(
     commands.spawn((
         Name::new("ground"),
         Mesh3d(meshes.add(Plane3d::new(Vec3::Z, Vec2::splat(40.0)))),
-        MeshMaterial3d(matte(&mut materials, Rgb(0.55, 0.55, 0.55))),
+        MeshMaterial3d(matte(&mut materials, Rgb(0.35, 0.35, 0.35))),
         robot_to_bevy_transform(&nalgebra::Isometry3::identity()),
     ));
     // The sun: from high up, to one side, so both cameras see shaded spheres.
@@ -92,7 +92,7 @@ pub fn dress_scene(
     commands.spawn((
         Name::new("sun"),
         DirectionalLight {
-            illuminance: 10_000.0,
+            illuminance: 3_000.0,
             shadow_maps_enabled: false,
             ..default()
         },
