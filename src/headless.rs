@@ -13,7 +13,7 @@ use bevy::render::RenderPlugin;
 use bevy::window::ExitCondition;
 use bevy::winit::WinitPlugin;
 
-use crate::sim::capture::{CameraRig, CaptureQueue, CapturePlugin, CpuFrame, CurrentFrames};
+use crate::sim::capture::{CameraRig, CapturePlugin, CaptureQueue, CpuFrame, CurrentFrames};
 use crate::sim::light::LightPlugin;
 use crate::sim::record::RunRecord;
 use crate::sim::visuals::SceneVisualsPlugin;
@@ -141,7 +141,12 @@ pub fn drain_frames(app: &mut App, max_updates: usize) -> Vec<Vec<CpuFrame>> {
         app.update();
     }
     let mut current = std::mem::take(&mut app.world_mut().resource_mut::<CurrentFrames>().pairs);
-    current.extend(app.world_mut().resource_mut::<CaptureQueue>().arrived.drain(..));
+    current.extend(
+        app.world_mut()
+            .resource_mut::<CaptureQueue>()
+            .arrived
+            .drain(..),
+    );
     current
 }
 

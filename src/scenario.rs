@@ -312,9 +312,15 @@ impl Scenario {
         positive(self.duration, "duration")?;
         positive(self.physics_hz, "physics_hz")?;
         positive(self.capture_hz, "capture_hz")?;
-        for (size, field) in [(self.capture_width, "capture_width"), (self.capture_height, "capture_height")] {
+        for (size, field) in [
+            (self.capture_width, "capture_width"),
+            (self.capture_height, "capture_height"),
+        ] {
             if !(16..=4096).contains(&size) {
-                return Err((field.into(), format!("must be 16 to 4096 pixels, got {size}")));
+                return Err((
+                    field.into(),
+                    format!("must be 16 to 4096 pixels, got {size}"),
+                ));
             }
         }
         if self.capture_hz > self.physics_hz {

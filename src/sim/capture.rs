@@ -140,12 +140,8 @@ fn spawn_capture_cameras(
     mut images: ResMut<Assets<Image>>,
 ) {
     for (index, spec) in rig.specs.iter().enumerate() {
-        let mut image = Image::new_target_texture(
-            spec.width,
-            spec.height,
-            TextureFormat::Rgba8UnormSrgb,
-            None,
-        );
+        let mut image =
+            Image::new_target_texture(spec.width, spec.height, TextureFormat::Rgba8UnormSrgb, None);
         // Readback copies out of the texture.
         image.texture_descriptor.usage |= TextureUsages::COPY_SRC;
         let handle = images.add(image);

@@ -65,7 +65,8 @@ impl CameraSpec {
         let right = forward.cross(&up).normalize();
         let down = forward.cross(&right);
         // Rows: the camera axes (x right, y down, z forward) in world coordinates.
-        let rotation = Matrix3::from_rows(&[right.transpose(), down.transpose(), forward.transpose()]);
+        let rotation =
+            Matrix3::from_rows(&[right.transpose(), down.transpose(), forward.transpose()]);
         let focal = self.width as f64 / 2.0 / (self.horizontal_fov_deg.to_radians() / 2.0).tan();
         CameraCalibration {
             width: self.width,
@@ -119,12 +120,17 @@ impl CameraCalibration {
     /// The pixel a world point projects to, or `None` if it is not in front of the camera.
     pub fn project(&self, p: &Point3<f64>) -> Option<Vector2<f64>> {
         let c = self.to_camera(p);
-        (c.z > 1e-9).then(|| Vector2::new(self.fx * c.x / c.z + self.cx, self.fy * c.y / c.z + self.cy))
+        (c.z > 1e-9)
+            .then(|| Vector2::new(self.fx * c.x / c.z + self.cx, self.fy * c.y / c.z + self.cy))
     }
 
     /// The ray through a pixel: (origin, unit direction), world frame.
     pub fn back_project(&self, pixel: &Vector2<f64>) -> (Point3<f64>, Unit<Vector3<f64>>) {
-        let c = Vector3::new((pixel.x - self.cx) / self.fx, (pixel.y - self.cy) / self.fy, 1.0);
+        let c = Vector3::new(
+            (pixel.x - self.cx) / self.fx,
+            (pixel.y - self.cy) / self.fy,
+            1.0,
+        );
         (
             self.position,
             Unit::new_normalize(self.world_to_camera.inverse() * c),
@@ -162,7 +168,10 @@ impl CameraCalibration {
         }
         let area_n = std::f64::consts::PI * k / det.sqrt();
         Some(SphereImage {
-            centre: Vector2::new(self.fx * centre_n.x + self.cx, self.fy * centre_n.y + self.cy),
+            centre: Vector2::new(
+                self.fx * centre_n.x + self.cx,
+                self.fy * centre_n.y + self.cy,
+            ),
             area: area_n * self.fx * self.fy,
         })
     }
@@ -217,7 +226,11 @@ mod tests {
         assert_relative_eq!(image.centre, Vector2::new(400.0, 400.0), epsilon = 1e-9);
         // Radius on the image: f * tan(asin(r/d)).
         let r = c1.fx * (1.0f64 / 18.0).asin().tan();
-        assert_relative_eq!(image.area, std::f64::consts::PI * r * r, max_relative = 1e-9);
+        assert_relative_eq!(
+            image.area,
+            std::f64::consts::PI * r * r,
+            max_relative = 1e-9
+        );
     }
 
     #[test]

@@ -1,5 +1,7 @@
 //! Vision maths on camera images and camera models. Pure: no Bevy.
 
 pub mod camera;
+pub mod segment;
 
-pub use camera::{CameraCalibration, CameraSpec};
+pub use camera::{CameraCalibration, CameraSpec, SphereImage};
+pub use segment::{Blob, PaletteColour, SegmentOptions, Segmenter};

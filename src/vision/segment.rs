@@ -1,0 +1,350 @@
+//! Colour segmentation: the region of each palette colour in an RGBA frame, its area, sub-pixel
+//! centroid and second moments, for all colours in one pass over the pixels.
+//!
+//! Classification works on chromaticity, not brightness: each pixel's linear RGB is divided by its
+//! largest channel and compared with each palette colour treated the same way. White light (sun
+//! and ambient) scales a surface's colour without changing that ratio, so the ambient ramp and the
+//! shading of a sphere leave the class unchanged. A 32 x 32 x 32 lookup table on the top five bits
+//! of each sRGB channel makes classifying a pixel one table read.
+
+use nalgebra::Vector2;
+
+/// The most colours a palette may have.
+pub const MAX_COLOURS: usize = 15;
+
+/// A colour to look for, in linear RGB (0..1).
+#[derive(Clone, Debug, PartialEq)]
+pub struct PaletteColour {
+    /// Name, e.g. `green`.
+    pub name: String,
+    /// Linear RGB of the surface.
+    pub rgb: [f64; 3],
+}
+
+/// Settings of the classifier.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SegmentOptions {
+    /// Largest per-channel difference of normalised colour still counted as a match.
+    pub tolerance: f64,
+    /// Darkest largest-channel linear value still classified (darker pixels are background).
+    pub min_brightness: f64,
+}
+
+impl Default for SegmentOptions {
+    fn default() -> Self {
+        Self {
+            tolerance: 0.22,
+            min_brightness: 0.004,
+        }
+    }
+}
+
+/// The region of one colour in a frame.
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+pub struct Blob {
+    /// Number of pixels.
+    pub area: u64,
+    /// Centroid (px); pixel (i, j) has its centre at (i + 0.5, j + 0.5).
+    pub centroid: Vector2<f64>,
+    /// Central second moments (px^2): (uu, uv, vv), divided by the area.
+    pub second_moments: [f64; 3],
+    /// Bounding box (min u, min v, max u, max v) in pixel indices.
+    pub bounds: [u32; 4],
+}
+
+/// Why a frame could not be segmented.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SegmentError {
+    /// The buffer is not `width * height * 4` bytes.
+    #[error("frame buffer has {actual} bytes, expected {expected} for {width}x{height} RGBA")]
+    WrongSize {
+        /// Bytes given.
+        actual: usize,
+        /// Bytes expected.
+        expected: usize,
+        /// Width (px).
+        width: u32,
+        /// Height (px).
+        height: u32,
+    },
+}
+
+/// A classifier for a palette, built once.
+#[derive(Clone)]
+pub struct Segmenter {
+    names: Vec<String>,
+    /// Class of each 5-bit sRGB cell: 0 is background, k + 1 is palette colour k.
+    lut: Box<[u8; 32 * 32 * 32]>,
+}
+
+impl std::fmt::Debug for Segmenter {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Segmenter")
+            .field("names", &self.names)
+            .finish()
+    }
+}
+
+fn srgb_to_linear(c: f64) -> f64 {
+    if c <= 0.04045 {
+        c / 12.92
+    } else {
+        ((c + 0.055) / 1.055).powf(2.4)
+    }
+}
+
+impl Segmenter {
+    /// A classifier for these colours (at most [`MAX_COLOURS`]).
+    ///
+    /// # Panics
+    /// If the palette has more than [`MAX_COLOURS`] colours.
+    pub fn new(palette: &[PaletteColour], options: SegmentOptions) -> Self {
+        assert!(
+            palette.len() <= MAX_COLOURS,
+            "at most {MAX_COLOURS} colours"
+        );
+        let normalised: Vec<[f64; 3]> = palette
+            .iter()
+            .map(|p| {
+                let m = p.rgb.iter().cloned().fold(0.0, f64::max).max(1e-9);
+                [p.rgb[0] / m, p.rgb[1] / m, p.rgb[2] / m]
+            })
+            .collect();
+        let mut lut = Box::new([0u8; 32 * 32 * 32]);
+        for r in 0..32 {
+            for g in 0..32 {
+                for b in 0..32 {
+                    // The cell's centre, in linear RGB.
+                    let lin = [r, g, b].map(|c| srgb_to_linear((c as f64 * 8.0 + 4.0) / 255.0));
+                    let m = lin.iter().cloned().fold(0.0, f64::max);
+                    if m < options.min_brightness {
+                        continue;
+                    }
+                    let n = lin.map(|c| c / m);
+                    let best = normalised
+                        .iter()
+                        .enumerate()
+                        .map(|(k, p)| {
+                            let d = (0..3).map(|i| (n[i] - p[i]).abs()).fold(0.0, f64::max);
+                            (k, d)
+                        })
+                        .filter(|&(_, d)| d <= options.tolerance)
+                        .min_by(|a, b| a.1.total_cmp(&b.1));
+                    if let Some((k, _)) = best {
+                        lut[(r << 10) | (g << 5) | b] = k as u8 + 1;
+                    }
+                }
+            }
+        }
+        Self {
+            names: palette.iter().map(|p| p.name.clone()).collect(),
+            lut,
+        }
+    }
+
+    /// The palette's names, in order.
+    pub fn names(&self) -> &[String] {
+        &self.names
+    }
+
+    /// The class of one sRGB pixel: `None` for background, else the palette index.
+    pub fn classify(&self, r: u8, g: u8, b: u8) -> Option<usize> {
+        let k = self.lut[((r as usize >> 3) << 10) | ((g as usize >> 3) << 5) | (b as usize >> 3)];
+        (k > 0).then(|| k as usize - 1)
+    }
+
+    /// One pass over an RGBA8 frame: the blob of every palette colour (area 0 if absent).
+    pub fn segment(&self, rgba: &[u8], width: u32, height: u32) -> Result<Vec<Blob>, SegmentError> {
+        let expected = width as usize * height as usize * 4;
+        if rgba.len() != expected {
+            return Err(SegmentError::WrongSize {
+                actual: rgba.len(),
+                expected,
+                width,
+                height,
+            });
+        }
+        let k = self.names.len();
+        // Per class: count, sum u, sum v, sum uu, sum uv, sum vv (pixel indices, exact in u64),
+        // and bounds.
+        let mut sums = vec![[0u64; 6]; k + 1];
+        let mut bounds = vec![[u32::MAX, u32::MAX, 0, 0]; k + 1];
+        let w = width as usize;
+        for (v, row) in rgba.chunks_exact(w * 4).enumerate() {
+            // Row sums first, to keep the inner loop to adds.
+            let mut row_sums = [[0u64; 3]; MAX_COLOURS + 1];
+            let mut row_min = [u32::MAX; MAX_COLOURS + 1];
+            let mut row_max = [0u32; MAX_COLOURS + 1];
+            for (u, px) in row.chunks_exact(4).enumerate() {
+                let class = self.lut[((px[0] as usize >> 3) << 10)
+                    | ((px[1] as usize >> 3) << 5)
+                    | (px[2] as usize >> 3)] as usize;
+                let s = &mut row_sums[class];
+                s[0] += 1;
+                s[1] += u as u64;
+                s[2] += (u * u) as u64;
+                row_min[class] = row_min[class].min(u as u32);
+                row_max[class] = row_max[class].max(u as u32);
+            }
+            let vv = v as u64;
+            for class in 1..=k {
+                let [n, su, suu] = row_sums[class];
+                if n == 0 {
+                    continue;
+                }
+                let s = &mut sums[class];
+                s[0] += n;
+                s[1] += su;
+                s[2] += n * vv;
+                s[3] += suu;
+                s[4] += su * vv;
+                s[5] += n * vv * vv;
+                let b = &mut bounds[class];
+                b[0] = b[0].min(row_min[class]);
+                b[1] = b[1].min(v as u32);
+                b[2] = b[2].max(row_max[class]);
+                b[3] = b[3].max(v as u32);
+            }
+        }
+        Ok((1..=k)
+            .map(|class| {
+                let [n, su, sv, suu, suv, svv] = sums[class];
+                if n == 0 {
+                    return Blob::default();
+                }
+                let nf = n as f64;
+                let mu = su as f64 / nf;
+                let mv = sv as f64 / nf;
+                Blob {
+                    area: n,
+                    centroid: Vector2::new(mu + 0.5, mv + 0.5),
+                    second_moments: [
+                        suu as f64 / nf - mu * mu,
+                        suv as f64 / nf - mu * mv,
+                        svv as f64 / nf - mv * mv,
+                    ],
+                    bounds: bounds[class],
+                }
+            })
+            .collect())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn palette() -> Vec<PaletteColour> {
+        [
+            ("green", [0.0, 0.8, 0.0]),
+            ("yellow", [0.8, 0.8, 0.0]),
+            ("blue", [0.0, 0.0, 0.8]),
+            ("red", [0.8, 0.0, 0.0]),
+            ("orange", [1.0, 0.5, 0.0]),
+        ]
+        .into_iter()
+        .map(|(n, rgb)| PaletteColour {
+            name: n.into(),
+            rgb,
+        })
+        .collect()
+    }
+
+    fn linear_to_srgb_u8(c: f64) -> u8 {
+        let s = if c <= 0.0031308 {
+            c * 12.92
+        } else {
+            1.055 * c.powf(1.0 / 2.4) - 0.055
+        };
+        (s * 255.0).round().clamp(0.0, 255.0) as u8
+    }
+
+    /// A frame of grey background with filled discs, each shaded by `brightness`.
+    fn frame(w: u32, h: u32, discs: &[(f64, f64, f64, [f64; 3], f64)]) -> Vec<u8> {
+        let mut data = vec![0u8; (w * h * 4) as usize];
+        for y in 0..h {
+            for x in 0..w {
+                let i = ((y * w + x) * 4) as usize;
+                let mut c = [0.3, 0.3, 0.3];
+                for &(cx, cy, r, rgb, brightness) in discs {
+                    let (u, v) = (x as f64 + 0.5, y as f64 + 0.5);
+                    if (u - cx).powi(2) + (v - cy).powi(2) <= r * r {
+                        c = rgb.map(|k| k * brightness);
+                    }
+                }
+                data[i..i + 4].copy_from_slice(&[
+                    linear_to_srgb_u8(c[0]),
+                    linear_to_srgb_u8(c[1]),
+                    linear_to_srgb_u8(c[2]),
+                    255,
+                ]);
+            }
+        }
+        data
+    }
+
+    #[test]
+    fn discs_of_known_centre_at_any_brightness() {
+        let s = Segmenter::new(&palette(), SegmentOptions::default());
+        for brightness in [0.1, 0.4, 1.0] {
+            let discs = [
+                (100.3, 80.7, 20.0, [0.0, 0.8, 0.0], brightness),
+                (200.0, 150.5, 12.5, [0.8, 0.8, 0.0], brightness),
+                (50.5, 200.25, 9.0, [0.0, 0.0, 0.8], brightness),
+                (250.0, 40.0, 6.0, [0.8, 0.0, 0.0], brightness),
+                (150.0, 250.0, 8.0, [1.0, 0.5, 0.0], brightness),
+            ];
+            let blobs = s.segment(&frame(300, 300, &discs), 300, 300).unwrap();
+            for (blob, d) in blobs.iter().zip(&discs) {
+                let area = std::f64::consts::PI * d.2 * d.2;
+                assert!(
+                    (blob.area as f64 - area).abs() < 0.05 * area + 4.0,
+                    "{blob:?} {d:?}"
+                );
+                assert!(
+                    (blob.centroid - Vector2::new(d.0, d.1)).norm() < 0.1,
+                    "{blob:?} {d:?}"
+                );
+                // A disc's second moments: r^2 / 4 on each axis, none across.
+                assert!(
+                    (blob.second_moments[0] - d.2 * d.2 / 4.0).abs() < 0.1 * d.2 * d.2 / 4.0 + 0.5
+                );
+                assert!(blob.second_moments[1].abs() < 0.5);
+            }
+        }
+    }
+
+    #[test]
+    fn empty_frame_has_no_blobs_and_one_colour_everywhere_is_one_blob() {
+        let s = Segmenter::new(&palette(), SegmentOptions::default());
+        let blobs = s.segment(&frame(64, 48, &[]), 64, 48).unwrap();
+        assert!(blobs.iter().all(|b| b.area == 0));
+        let all_red = frame(64, 48, &[(32.0, 24.0, 1000.0, [0.8, 0.0, 0.0], 1.0)]);
+        let blobs = s.segment(&all_red, 64, 48).unwrap();
+        assert_eq!(blobs[3].area, 64 * 48);
+        assert!((blobs[3].centroid - Vector2::new(32.0, 24.0)).norm() < 1e-9);
+        assert_eq!(blobs[3].bounds, [0, 0, 63, 47]);
+        assert!(blobs.iter().enumerate().all(|(i, b)| i == 3 || b.area == 0));
+    }
+
+    #[test]
+    fn wrong_buffer_size_is_an_error() {
+        let s = Segmenter::new(&palette(), SegmentOptions::default());
+        let err = s.segment(&[0u8; 100], 10, 10).unwrap_err();
+        assert!(err.to_string().contains("expected 400"), "{err}");
+    }
+
+    #[test]
+    fn background_and_sky_are_not_markers() {
+        let s = Segmenter::new(&palette(), SegmentOptions::default());
+        for (r, g, b) in [
+            (158, 184, 217),
+            (90, 90, 90),
+            (255, 255, 255),
+            (0, 0, 0),
+            (20, 20, 20),
+        ] {
+            assert_eq!(s.classify(r, g, b), None, "({r}, {g}, {b})");
+        }
+    }
+}
