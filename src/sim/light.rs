@@ -5,6 +5,7 @@ use bevy::prelude::*;
 
 use super::ActiveScenario;
 use super::capture::{CaptureQueue, request_capture};
+use super::visuals::{SceneLight, apply_scene_light};
 
 /// Lowest ambient level of the ramp.
 pub const AMBIENT_MIN: f64 = 0.1;
@@ -12,8 +13,6 @@ pub const AMBIENT_MIN: f64 = 0.1;
 pub const AMBIENT_MAX: f64 = 0.7;
 /// Change of the ambient level per rendered frame.
 pub const AMBIENT_STEP: f64 = 0.001;
-/// Bevy ambient brightness for an ambient level of 1.
-pub const AMBIENT_BRIGHTNESS_PER_LEVEL: f64 = 1000.0;
 
 /// The ambient level at rendered frame `frame`: a triangle wave from [`AMBIENT_MIN`] up to
 /// [`AMBIENT_MAX`] and back, one full period every 1200 frames.
@@ -34,27 +33,26 @@ pub struct LightPlugin;
 
 impl Plugin for LightPlugin {
     fn build(&self, app: &mut App) {
-        app.insert_resource(GlobalAmbientLight {
-            color: Color::WHITE,
-            brightness: (steady_ambient_level() * AMBIENT_BRIGHTNESS_PER_LEVEL) as f32,
-            ..default()
-        })
-        .add_systems(PostUpdate, ramp_ambient.after(request_capture));
+        app.add_systems(
+            PostUpdate,
+            ramp_ambient
+                .after(request_capture)
+                .before(apply_scene_light),
+        );
     }
 }
 
 fn ramp_ambient(
     scenario: Res<ActiveScenario>,
     queue: Option<Res<CaptureQueue>>,
-    mut ambient: ResMut<GlobalAmbientLight>,
+    mut light: ResMut<SceneLight>,
 ) {
     let level = match (&queue, scenario.scenario.lighting_ramp) {
         (Some(q), true) => ambient_level(q.frames_requested()),
         _ => steady_ambient_level(),
     };
-    let brightness = (level * AMBIENT_BRIGHTNESS_PER_LEVEL) as f32;
-    if ambient.brightness != brightness {
-        ambient.brightness = brightness;
+    if light.ambient != level {
+        light.ambient = level;
     }
 }
 
