@@ -10,6 +10,7 @@ use crate::report::{self, ReportError, Summary};
 use crate::robot::{DescriptionError, RobotDescription};
 use crate::scenario::{Scenario, ScenarioError};
 use bevy::render::RenderPlugin;
+use bevy::render::pipelined_rendering::PipelinedRenderingPlugin;
 use bevy::window::ExitCondition;
 use bevy::winit::WinitPlugin;
 
@@ -114,7 +115,10 @@ pub fn rendering_app(robot: RobotDescription, scenario: Scenario) -> App {
                 synchronous_pipeline_compilation: true,
                 ..default()
             })
-            .disable::<WinitPlugin>(),
+            .disable::<WinitPlugin>()
+            // Rendering on its own thread breaks when some updates run the main world alone
+            // (frames come back blank); `step` relies on that, and gains more from it.
+            .disable::<PipelinedRenderingPlugin>(),
     )
     .insert_resource(ClearColor(Color::srgb(0.62, 0.72, 0.85)))
     .add_plugins((
@@ -128,6 +132,21 @@ pub fn rendering_app(robot: RobotDescription, scenario: Scenario) -> App {
     app.cleanup();
     single_threaded(&mut app);
     app
+}
+
+/// Advances a headless app by one physics step. With rendering, only the first update (which
+/// spawns the scene) and each step that ends on a capture instant update the render world too:
+/// the others run the main world alone, since no camera renders in them (a full update costs a
+/// render-world pass even with every camera off). Nothing changes an asset in those steps, so the
+/// render world misses no asset event.
+pub fn step(app: &mut App) {
+    let clock = *app.world().resource::<SimClock>();
+    let renders = app.world().contains_resource::<CaptureQueue>();
+    if renders && clock.step > 0 && !(clock.step + 1).is_multiple_of(clock.steps_per_capture) {
+        app.main_mut().update();
+    } else {
+        app.update();
+    }
 }
 
 /// Renders without advancing sim time until every requested frame has been read back (or
@@ -192,7 +211,7 @@ pub fn run_steps(app: &mut App, steps: u64, mut progress: impl FnMut(u64)) {
         if done >= steps {
             break;
         }
-        app.update();
+        step(app);
     }
 }
 
@@ -266,7 +285,7 @@ pub fn run(options: &RunOptions) -> Result<Summary, RunError> {
         if done >= steps {
             break;
         }
-        app.update();
+        step(&mut app);
         save(take_current_frames(&mut app));
     }
     if options.capture {

@@ -3,7 +3,7 @@
 
 use std::path::Path;
 
-use armsight::headless::{drain_frames, rendering_app, take_current_frames};
+use armsight::headless::{drain_frames, rendering_app, step, take_current_frames};
 use armsight::robot::{Kinematics, RobotDescription};
 use armsight::scenario::{JointSchedule, Scenario};
 use armsight::sim::SimClock;
@@ -35,7 +35,7 @@ fn render(
     let mut app = rendering_app(robot.clone(), scenario);
     let mut pairs = Vec::new();
     while app.world().resource::<SimClock>().step < steps {
-        app.update();
+        step(&mut app);
         pairs.extend(take_current_frames(&mut app));
     }
     pairs.extend(drain_frames(&mut app, 100));

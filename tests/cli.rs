@@ -24,6 +24,8 @@ fn run_writes_timeseries_and_summary() {
         "--duration",
         "2",
         "--quiet",
+        "--save-frames",
+        "30",
         "--out",
         out.to_str().unwrap(),
     ]);
@@ -40,8 +42,19 @@ fn run_writes_timeseries_and_summary() {
     let header = lines.next().unwrap();
     assert!(header.starts_with("time,joint1_cmd,"), "{header}");
     assert!(header.contains("joint4_true"), "{header}");
-    // 2 s at 30 Hz: one row per captured instant.
+    // 2 s at 30 Hz: one row per captured instant, and every frame pair captured.
     assert_eq!(lines.count(), 60);
+    assert_eq!(summary["captured_frames"], 60);
+    for name in ["camera1_000000.png", "camera2_000030.png"] {
+        let path = out.join("frames").join(name);
+        let listing: Vec<_> = std::fs::read_dir(out.join("frames"))
+            .map(|d| d.flatten().map(|e| e.file_name()).collect())
+            .unwrap_or_default();
+        let frame = image::open(&path)
+            .unwrap_or_else(|e| panic!("{}: {e}; frames: {listing:?}", path.display()))
+            .to_rgba8();
+        assert_eq!(frame.dimensions(), (800, 800));
+    }
     std::fs::remove_dir_all(&out).unwrap();
 }
 
@@ -122,4 +135,29 @@ fn window_without_display_says_so() {
     let stderr = String::from_utf8_lossy(&o.stderr);
     assert!(stderr.contains("no display"), "{stderr}");
     assert!(!stderr.contains("panicked"), "{stderr}");
+}
+
+#[test]
+fn no_graphics_adapter_is_one_clear_line() {
+    let out = temp_dir("noadapter");
+    let o = Command::new(env!("CARGO_BIN_EXE_armsight"))
+        .args([
+            "run",
+            "vision1",
+            "--duration",
+            "0.1",
+            "--quiet",
+            "--out",
+            out.to_str().unwrap(),
+        ])
+        .env("VK_ICD_FILENAMES", "/nonexistent/icd.json")
+        .env("VK_DRIVER_FILES", "/nonexistent/icd.json")
+        .env("WGPU_BACKEND", "vulkan")
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success(), "{stderr}");
+    assert!(stderr.contains("no graphics adapter"), "{stderr}");
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    let _ = std::fs::remove_dir_all(&out);
 }

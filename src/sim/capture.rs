@@ -10,6 +10,7 @@
 use std::collections::VecDeque;
 
 use bevy::camera::RenderTarget;
+use bevy::platform::time::Instant;
 use bevy::prelude::*;
 use bevy::render::gpu_readback::{ReadbackComplete, ReadbackOnce};
 use bevy::render::render_resource::{TextureFormat, TextureUsages};
@@ -70,8 +71,8 @@ pub struct CaptureCamera {
 pub struct CaptureQueue {
     next_frame: u64,
     last_capture_index: Option<u64>,
-    /// Per camera: (frame, time) of requests not yet read back, oldest first.
-    pending: Vec<VecDeque<(u64, f64)>>,
+    /// Per camera: (frame, time, wall instant of the request) of requests not yet read back.
+    pending: Vec<VecDeque<(u64, f64, Instant)>>,
     /// Per camera: frames read back and waiting for their partner.
     unpaired: Vec<VecDeque<CpuFrame>>,
     /// Complete pairs not yet taken by the Capture stage, oldest first.
@@ -80,6 +81,20 @@ pub struct CaptureQueue {
     pub pairs_completed: u64,
     /// Frames dropped because they arrived out of order (should stay 0).
     pub dropped: u64,
+    /// Wall-clock timings of the frames read back so far.
+    pub timings: CaptureTimings,
+}
+
+/// Where capture time goes, summed over the frames read back (wall clock).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct CaptureTimings {
+    /// Frames read back.
+    pub frames: u64,
+    /// Seconds from each request to its readback's arrival on the CPU: rendering, the copy into
+    /// the readback buffer and its mapping, and the updates in between.
+    pub request_to_arrival_s: f64,
+    /// Seconds spent stripping row padding into the frame's own buffer.
+    pub copy_s: f64,
 }
 
 impl CaptureQueue {
@@ -198,7 +213,7 @@ pub fn request_capture(
     queue.next_frame += 1;
     let time = clock.time();
     for (entity, capture, _) in &cameras {
-        queue.pending[capture.index].push_back((frame, time));
+        queue.pending[capture.index].push_back((frame, time, Instant::now()));
         commands
             .entity(entity)
             .insert(ReadbackOnce::texture(capture.image.clone()));
@@ -216,7 +231,8 @@ fn on_readback(
         return;
     };
     let spec = &rig.specs[camera.index];
-    let Some((frame, time)) = queue.pending[camera.index].pop_front() else {
+    let arrived = Instant::now();
+    let Some((frame, time, requested)) = queue.pending[camera.index].pop_front() else {
         warn!("{}: a readback arrived that was not asked for", spec.name);
         return;
     };
@@ -231,6 +247,10 @@ fn on_readback(
         queue.dropped += 1;
         return;
     };
+    let copied = Instant::now();
+    queue.timings.frames += 1;
+    queue.timings.request_to_arrival_s += (arrived - requested).as_secs_f64();
+    queue.timings.copy_s += (copied - arrived).as_secs_f64();
     queue.unpaired[camera.index].push_back(CpuFrame {
         camera: camera.index,
         frame,

@@ -6,9 +6,12 @@ use bevy::prelude::*;
 use crate::robot::RobotDescription;
 use crate::scenario::Scenario;
 use crate::sim::arm::{JointCommand, JointState, RobotJoint};
+use crate::sim::capture::{CameraRig, CaptureCamera, CapturePlugin};
 use crate::sim::frame::{robot_to_bevy_point, robot_to_bevy_vector};
+use crate::sim::light::LightPlugin;
 use crate::sim::visuals::SceneVisualsPlugin;
 use crate::sim::{ActiveScenario, RobotModel, SimClock, SimulationPlugin};
+use crate::vision::CameraSpec;
 
 /// An app with a window that runs `scenario` in real time.
 pub fn window_app(robot: RobotDescription, scenario: Scenario) -> App {
@@ -24,6 +27,10 @@ pub fn window_app(robot: RobotDescription, scenario: Scenario) -> App {
     }))
     .insert_resource(ClearColor(Color::srgb(0.62, 0.72, 0.85)))
     .add_plugins((
+        CapturePlugin {
+            specs: CameraSpec::spec_pair(scenario.capture_width, scenario.capture_height).to_vec(),
+        },
+        LightPlugin,
         SimulationPlugin { robot, scenario },
         SceneVisualsPlugin,
         ViewerPlugin,
@@ -37,6 +44,7 @@ pub struct ViewerPlugin;
 impl Plugin for ViewerPlugin {
     fn build(&self, app: &mut App) {
         app.add_systems(Startup, spawn_viewer)
+            .add_systems(PostStartup, spawn_camera_panes)
             .add_systems(Update, (orbit_camera, update_readout));
     }
 }
@@ -91,9 +99,47 @@ fn spawn_viewer(mut commands: Commands) {
             position_type: PositionType::Absolute,
             top: Val::Px(10.0),
             left: Val::Px(10.0),
+            max_width: Val::Px(640.0),
             ..default()
         },
     ));
+}
+
+/// Both capture cameras' images, as picture-in-picture panes along the window's right edge.
+fn spawn_camera_panes(mut commands: Commands, cameras: Query<&CaptureCamera>, rig: Res<CameraRig>) {
+    let mut cameras: Vec<_> = cameras.iter().collect();
+    cameras.sort_by_key(|c| c.index);
+    let pane = 260.0;
+    for (slot, camera) in cameras.into_iter().enumerate() {
+        let spec = &rig.specs[camera.index];
+        let height = pane * spec.height as f32 / spec.width as f32;
+        commands
+            .spawn(Node {
+                position_type: PositionType::Absolute,
+                right: Val::Px(10.0),
+                top: Val::Px(10.0 + slot as f32 * (height + 34.0)),
+                flex_direction: FlexDirection::Column,
+                ..default()
+            })
+            .with_children(|pane_node| {
+                pane_node.spawn((
+                    Text::new(format!("{} ({}x{})", spec.name, spec.width, spec.height)),
+                    TextFont {
+                        font_size: bevy::text::FontSize::Px(14.0),
+                        ..default()
+                    },
+                    TextColor(Color::BLACK),
+                ));
+                pane_node.spawn((
+                    ImageNode::new(camera.image.clone()),
+                    Node {
+                        width: Val::Px(pane),
+                        height: Val::Px(height),
+                        ..default()
+                    },
+                ));
+            });
+    }
 }
 
 fn orbit_camera(
