@@ -121,6 +121,19 @@ fn run(options: RunOptions) -> Result<(), String> {
             t.rms_err, t.max_abs_err, t.within_limits
         );
     }
+    for (joint, e) in &summary.joints {
+        println!(
+            "  {joint} vision vs truth: mean {:.4} rad, rms {:.4}, max {:.4}, sign flips {} ({} frames)",
+            e.mean_abs_err, e.rms_err, e.max_abs_err, e.sign_flips, e.frames
+        );
+    }
+    for (camera, markers) in &summary.detections {
+        let missed: Vec<String> = markers
+            .iter()
+            .map(|(m, d)| format!("{m} {}/{}", d.missed, d.partial))
+            .collect();
+        println!("  {camera} missed/partial: {}", missed.join(", "));
+    }
     println!(
         "  {} camera frame pairs ({:.1} pairs per wall second)",
         summary.captured_frames,

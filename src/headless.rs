@@ -16,9 +16,10 @@ use bevy::winit::WinitPlugin;
 
 use crate::sim::capture::{CameraRig, CapturePlugin, CaptureQueue, CpuFrame, CurrentFrames};
 use crate::sim::light::LightPlugin;
+use crate::sim::perception::{PerceptionPlugin, estimator_config};
 use crate::sim::record::RunRecord;
 use crate::sim::visuals::SceneVisualsPlugin;
-use crate::sim::{SimClock, SimulationPlugin};
+use crate::sim::{ActiveScenario, RobotModel, SimClock, SimulationPlugin};
 use crate::vision::CameraSpec;
 
 /// What to run and where to write it.
@@ -126,6 +127,7 @@ pub fn rendering_app(robot: RobotDescription, scenario: Scenario) -> App {
         SceneVisualsPlugin,
         CapturePlugin { specs },
         LightPlugin,
+        PerceptionPlugin,
     ))
     .insert_resource(TimeUpdateStrategy::ManualDuration(step));
     app.finish();
@@ -298,6 +300,11 @@ pub fn run(options: &RunOptions) -> Result<Summary, RunError> {
     let wall_s = started.elapsed().as_secs_f64();
 
     let clock = *app.world().resource::<SimClock>();
+    let estimated = estimator_config(
+        app.world().resource::<RobotModel>(),
+        app.world().resource::<ActiveScenario>(),
+    )
+    .estimated;
     let record = app.world().resource::<RunRecord>();
     let sim_s = clock.time();
     let summary = Summary {
@@ -314,8 +321,24 @@ pub fn run(options: &RunOptions) -> Result<Summary, RunError> {
         realtime_factor: if wall_s > 0.0 { sim_s / wall_s } else { 0.0 },
         settle_s: report::SETTLE_S,
         physics_tracking: report::command_tracking(&robot, &record.rows, report::SETTLE_S),
+        joints: report::estimate_errors(&estimated, &record.rows),
+        detections: report::detection_counts(&robot, &camera_names, &record.rows),
+        estimated_frames: record.rows.iter().filter(|r| r.estimate.is_some()).count() as u64,
+        mean_residual_px: {
+            let fits: Vec<f64> = record
+                .rows
+                .iter()
+                .filter_map(|r| r.estimate.as_ref().map(|e| e.residual_px))
+                .collect();
+            fits.iter().sum::<f64>() / fits.len().max(1) as f64
+        },
     };
-    report::write_timeseries(&options.out.join("timeseries.csv"), &robot, &record.rows)?;
+    report::write_timeseries(
+        &options.out.join("timeseries.csv"),
+        &robot,
+        &camera_names,
+        &record.rows,
+    )?;
     report::write_summary(&options.out.join("summary.json"), &summary)?;
     Ok(summary)
 }

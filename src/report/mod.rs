@@ -5,6 +5,7 @@ use std::path::Path;
 
 use serde::Serialize;
 
+use crate::estimate::Visibility;
 use crate::robot::RobotDescription;
 use crate::sim::record::RecordRow;
 
@@ -40,6 +41,31 @@ pub struct CommandTracking {
     pub within_limits: bool,
 }
 
+/// Vision's error on one joint, against physics truth, over the frames it estimated.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct EstimateError {
+    /// Mean |estimate - truth| (rad).
+    pub mean_abs_err: f64,
+    /// Root mean square error (rad).
+    pub rms_err: f64,
+    /// Largest |estimate - truth| (rad).
+    pub max_abs_err: f64,
+    /// Frames whose estimate is more than pi/2 from the truth: the estimate is on another branch
+    /// (the +-pi sign flips of the assignment's reports).
+    pub sign_flips: u64,
+    /// Frames estimated.
+    pub frames: u64,
+}
+
+/// How often one marker was missed by one camera.
+#[derive(Clone, Debug, PartialEq, Serialize, Default)]
+pub struct DetectionCount {
+    /// Frames in which the marker was hidden (no usable pixels).
+    pub missed: u64,
+    /// Frames in which it was partly hidden (its centroid not used).
+    pub partial: u64,
+}
+
 /// The summary of a run, written as `summary.json`. Other tools read these key names: keep them.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct Summary {
@@ -63,6 +89,80 @@ pub struct Summary {
     pub settle_s: f64,
     /// Per joint, how closely physics followed the commands (scenario-driven runs).
     pub physics_tracking: BTreeMap<String, CommandTracking>,
+    /// Per estimated joint (`j1` to `j4`), vision's error against physics truth.
+    pub joints: BTreeMap<String, EstimateError>,
+    /// Per camera, per marker: detection failures.
+    pub detections: BTreeMap<String, BTreeMap<String, DetectionCount>>,
+    /// Frame pairs estimated.
+    pub estimated_frames: u64,
+    /// Mean RMS image residual of the fits (px).
+    pub mean_residual_px: f64,
+}
+
+/// Short joint keys of the summary: `j1` for the first joint, and so on.
+pub fn joint_key(index: usize) -> String {
+    format!("j{}", index + 1)
+}
+
+/// Vision's error per estimated joint over the rows that have an estimate.
+pub fn estimate_errors(estimated: &[bool], rows: &[RecordRow]) -> BTreeMap<String, EstimateError> {
+    estimated
+        .iter()
+        .enumerate()
+        .filter(|(_, e)| **e)
+        .filter_map(|(i, _)| {
+            let errors: Vec<f64> = rows
+                .iter()
+                .filter_map(|r| r.estimate.as_ref().map(|e| e.q[i] - r.truth[i]))
+                .collect();
+            if errors.is_empty() {
+                return None;
+            }
+            let n = errors.len() as f64;
+            Some((
+                joint_key(i),
+                EstimateError {
+                    mean_abs_err: errors.iter().map(|e| e.abs()).sum::<f64>() / n,
+                    rms_err: (errors.iter().map(|e| e * e).sum::<f64>() / n).sqrt(),
+                    max_abs_err: errors.iter().fold(0.0, |m, e| m.max(e.abs())),
+                    sign_flips: errors
+                        .iter()
+                        .filter(|e| e.abs() > std::f64::consts::FRAC_PI_2)
+                        .count() as u64,
+                    frames: errors.len() as u64,
+                },
+            ))
+        })
+        .collect()
+}
+
+/// Detection failures per camera and marker.
+pub fn detection_counts(
+    robot: &RobotDescription,
+    camera_names: &[String],
+    rows: &[RecordRow],
+) -> BTreeMap<String, BTreeMap<String, DetectionCount>> {
+    let mut out: BTreeMap<String, BTreeMap<String, DetectionCount>> = BTreeMap::new();
+    for (c, camera) in camera_names.iter().enumerate() {
+        let per_marker = out.entry(camera.clone()).or_default();
+        for m in &robot.markers {
+            per_marker.entry(m.name.clone()).or_default();
+        }
+        for row in rows {
+            let Some(e) = &row.estimate else { continue };
+            for (m, d) in e.detections[c].iter().enumerate() {
+                let count = per_marker
+                    .get_mut(&robot.markers[m].name)
+                    .expect("every marker has an entry");
+                match d.visibility {
+                    Visibility::Hidden => count.missed += 1,
+                    Visibility::Partial => count.partial += 1,
+                    Visibility::Whole => {}
+                }
+            }
+        }
+    }
+    out
 }
 
 /// Seconds of settling left out of command-tracking statistics.
@@ -115,6 +215,7 @@ pub fn command_tracking(
 pub fn write_timeseries(
     path: &Path,
     robot: &RobotDescription,
+    camera_names: &[String],
     rows: &[RecordRow],
 ) -> Result<(), ReportError> {
     let csv_err = |source| ReportError::Csv {
@@ -135,7 +236,27 @@ pub fn write_timeseries(
     for axis in ["x", "y", "z"] {
         header.push(format!("target_true_{axis}"));
     }
+    for j in &robot.joints {
+        header.push(format!("{}_est", j.name));
+    }
+    for j in &robot.joints {
+        header.push(format!("{}_sigma", j.name));
+    }
+    header.push("residual_px".into());
+    for camera in camera_names {
+        for m in &robot.markers {
+            for f in ["state", "u", "v"] {
+                header.push(format!("{camera}_{}_{f}", m.name));
+            }
+        }
+    }
+    for m in &robot.markers {
+        for axis in ["x", "y", "z"] {
+            header.push(format!("{}_tri_{axis}", m.name));
+        }
+    }
     writer.write_record(&header).map_err(csv_err)?;
+    let columns = header.len();
     let number = |v: f64| format!("{v:.9}");
     for row in rows {
         let mut record = vec![number(row.time)];
@@ -146,6 +267,27 @@ pub fn write_timeseries(
             Some(t) => record.extend(t.iter().map(|&v| number(v))),
             None => record.extend(["", "", ""].map(String::from)),
         }
+        if let Some(e) = &row.estimate {
+            record.extend(e.q.iter().map(|&v| number(v)));
+            record.extend(e.sigma.iter().map(|s| s.map(number).unwrap_or_default()));
+            record.push(number(e.residual_px));
+            for camera in &e.detections {
+                for d in camera {
+                    record.push(d.visibility.name().into());
+                    match d.centroid {
+                        Some(c) => record.extend([number(c.x), number(c.y)]),
+                        None => record.extend([String::new(), String::new()]),
+                    }
+                }
+            }
+            for t in &e.triangulated {
+                match t {
+                    Some(p) => record.extend(p.coords.iter().map(|&v| number(v))),
+                    None => record.extend(["", "", ""].map(String::from)),
+                }
+            }
+        }
+        record.resize(columns, String::new());
         writer.write_record(&record).map_err(csv_err)?;
     }
     writer.flush().map_err(|source| ReportError::Io {

@@ -5,6 +5,7 @@ pub mod capture;
 pub mod drive;
 pub mod frame;
 pub mod light;
+pub mod perception;
 pub mod physics;
 pub mod record;
 pub mod visuals;

@@ -6,6 +6,7 @@ use super::arm::{JointCommand, JointState, RobotJoint, TargetSphere};
 use super::frame::bevy_to_robot_point;
 use super::{RobotModel, SimClock};
 use crate::PipelineStage;
+use crate::estimate::JointEstimate;
 
 /// One recorded instant.
 #[derive(Clone, Debug, PartialEq)]
@@ -20,6 +21,8 @@ pub struct RecordRow {
     pub end_effector: [f64; 3],
     /// The target's true position, robot frame (m), if there is a target. Ground truth.
     pub target: Option<[f64; 3]>,
+    /// What vision made of the frame pair captured at this instant, once it has been processed.
+    pub estimate: Option<JointEstimate>,
 }
 
 /// Every row recorded so far in this run.
@@ -27,6 +30,20 @@ pub struct RecordRow {
 pub struct RunRecord {
     /// Rows in time order.
     pub rows: Vec<RecordRow>,
+}
+
+impl RunRecord {
+    /// Files an estimate with the row of its frames' time (frames arrive after their instant).
+    pub fn attach_estimate(&mut self, time: f64, estimate: &JointEstimate) {
+        if let Some(row) = self
+            .rows
+            .iter_mut()
+            .rev()
+            .find(|r| (r.time - time).abs() < 1e-9)
+        {
+            row.estimate = Some(estimate.clone());
+        }
+    }
 }
 
 /// Adds the Record stage's system.
@@ -69,5 +86,6 @@ pub fn record_row(
         truth,
         end_effector,
         target,
+        estimate: None,
     });
 }

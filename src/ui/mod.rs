@@ -9,6 +9,7 @@ use crate::sim::arm::{JointCommand, JointState, RobotJoint};
 use crate::sim::capture::{CameraRig, CaptureCamera, CapturePlugin};
 use crate::sim::frame::{robot_to_bevy_point, robot_to_bevy_vector};
 use crate::sim::light::LightPlugin;
+use crate::sim::perception::PerceptionPlugin;
 use crate::sim::visuals::SceneVisualsPlugin;
 use crate::sim::{ActiveScenario, RobotModel, SimClock, SimulationPlugin};
 use crate::vision::CameraSpec;
@@ -31,6 +32,7 @@ pub fn window_app(robot: RobotDescription, scenario: Scenario) -> App {
             specs: CameraSpec::spec_pair(scenario.capture_width, scenario.capture_height).to_vec(),
         },
         LightPlugin,
+        PerceptionPlugin,
         SimulationPlugin { robot, scenario },
         SceneVisualsPlugin,
         ViewerPlugin,

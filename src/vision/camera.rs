@@ -177,6 +177,22 @@ impl CameraCalibration {
     }
 }
 
+/// The point nearest, in the least-squares sense, to all rays (origin, unit direction); `None`
+/// when the rays are (nearly) parallel.
+pub fn triangulate(rays: &[(Point3<f64>, Unit<Vector3<f64>>)]) -> Option<Point3<f64>> {
+    let mut a = Matrix3::zeros();
+    let mut b = Vector3::zeros();
+    for (origin, dir) in rays {
+        let p = Matrix3::identity() - dir.into_inner() * dir.transpose();
+        a += p;
+        b += p * origin.coords;
+    }
+    if a.determinant().abs() < 1e-9 {
+        return None;
+    }
+    a.try_inverse().map(|inv| Point3::from(inv * b))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -217,6 +233,18 @@ mod tests {
             let along = (p - origin).dot(&dir);
             assert_relative_eq!(origin + dir.into_inner() * along, p, epsilon = 1e-9);
         }
+    }
+
+    #[test]
+    fn two_views_triangulate_a_point_exactly() {
+        let [c1, c2] = cameras();
+        let p = Point3::new(-1.5, 2.5, 8.0);
+        let rays = [
+            c1.back_project(&c1.project(&p).unwrap()),
+            c2.back_project(&c2.project(&p).unwrap()),
+        ];
+        assert_relative_eq!(triangulate(&rays).unwrap(), p, epsilon = 1e-9);
+        assert!(triangulate(&rays[..1]).is_none());
     }
 
     #[test]

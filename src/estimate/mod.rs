@@ -1,0 +1,347 @@
+//! Joint angles from the two images alone: fit the kinematic model to the marker blobs.
+//!
+//! Pure maths, no Bevy, and no ground truth: the inputs are the blobs found in each camera image,
+//! the robot description (marker frames, offsets and radii) and the camera calibrations.
+//!
+//! The fit minimises, over the estimated joints, the distance in each image between each marker's
+//! blob centroid and the exact perspective image centre of that marker's sphere (so the sphere's
+//! radius and its offset from the joint are modelled, and the arm's perspective too), starting from
+//! the previous estimate. Every marker seen in either camera contributes, so a marker hidden in one
+//! camera still counts through the other. A weak pull towards the previous estimate keeps joints
+//! that the images cannot see (joint1 with the arm straight up) where they were, and starting from
+//! the previous estimate keeps the solution on the same branch, so there are no +-pi flips.
+
+use nalgebra::{DMatrix, DVector, Point3, Vector2};
+
+use crate::robot::{Kinematics, RobotDescription};
+use crate::vision::camera::triangulate;
+use crate::vision::{Blob, CameraCalibration};
+
+/// How much of a marker a camera sees, from its blob's area against the area expected there.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize)]
+pub enum Visibility {
+    /// At least [`SEEN_WHOLE`] of the expected area (or more): the centroid is trusted.
+    Whole,
+    /// Some pixels, less than whole: partly hidden, the centroid is biased and not used.
+    Partial,
+    /// No pixels (or a few stray ones).
+    Hidden,
+}
+
+/// Visible-to-expected area ratio from which a marker counts as seen whole.
+pub const SEEN_WHOLE: f64 = 0.9;
+/// Weight, relative to a whole marker, of a partly hidden marker's centroid in the fit: biased by
+/// whatever hides it, but still worth keeping when few markers are seen whole.
+pub const PARTIAL_WEIGHT: f64 = 0.15;
+/// Below this ratio a marker counts as hidden.
+pub const SEEN_NONE: f64 = 0.05;
+
+impl Visibility {
+    /// Classifies a blob against the area its sphere would cover unoccluded.
+    pub fn of(blob: &Blob, expected_area: f64) -> Self {
+        let ratio = blob.area as f64 / expected_area.max(1.0);
+        if blob.area == 0 || ratio < SEEN_NONE {
+            Visibility::Hidden
+        } else if ratio < SEEN_WHOLE {
+            Visibility::Partial
+        } else {
+            Visibility::Whole
+        }
+    }
+
+    /// A short name for reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            Visibility::Whole => "whole",
+            Visibility::Partial => "partial",
+            Visibility::Hidden => "hidden",
+        }
+    }
+}
+
+/// One marker as one camera saw it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct MarkerDetection {
+    /// How much of it the camera saw.
+    pub visibility: Visibility,
+    /// Blob centroid (px), when any pixels were seen.
+    pub centroid: Option<Vector2<f64>>,
+    /// Blob area (px).
+    pub area: u64,
+}
+
+/// The outcome of one frame pair.
+#[derive(Clone, Debug, PartialEq)]
+pub struct JointEstimate {
+    /// Joint angles (rad), every joint; joints not estimated hold their configured value.
+    pub q: Vec<f64>,
+    /// Per joint, the standard deviation (rad) of the estimate from the fit's curvature, scaled by
+    /// the residual; `None` for joints not estimated. Small is confident.
+    pub sigma: Vec<Option<f64>>,
+    /// RMS image distance between blob centroids and the fitted model (px).
+    pub residual_px: f64,
+    /// Per camera, per marker: what was seen.
+    pub detections: Vec<Vec<MarkerDetection>>,
+    /// Per marker: its centre triangulated from both cameras' centroids (corrected for the sphere's
+    /// perspective), when it was seen whole in both; robot frame (m).
+    pub triangulated: Vec<Option<Point3<f64>>>,
+    /// Marker observations the fit used (whole and partial).
+    pub used: usize,
+}
+
+/// Which joints to estimate, and the value of the others.
+#[derive(Clone, Debug, PartialEq)]
+pub struct EstimatorConfig {
+    /// Per joint: estimated (true) or held at `held` (false).
+    pub estimated: Vec<bool>,
+    /// Values of the joints that are not estimated (rad), and the start of the others.
+    pub held: Vec<f64>,
+    /// Weight of the pull towards the previous estimate, in px^2 per rad^2.
+    pub prior_weight: f64,
+}
+
+/// Fits joint angles to marker blobs, frame after frame.
+#[derive(Clone, Debug)]
+pub struct JointEstimator {
+    kinematics: Kinematics,
+    radii: Vec<f64>,
+    limits: Vec<(f64, f64)>,
+    cameras: Vec<CameraCalibration>,
+    config: EstimatorConfig,
+    previous: Vec<f64>,
+}
+
+impl JointEstimator {
+    /// An estimator for this robot and these cameras, starting from `config.held` (the arm starts
+    /// at a known pose).
+    pub fn new(
+        robot: &RobotDescription,
+        cameras: Vec<CameraCalibration>,
+        config: EstimatorConfig,
+    ) -> Self {
+        let kinematics = Kinematics::new(robot);
+        Self {
+            radii: robot.markers.iter().map(|m| m.radius).collect(),
+            limits: kinematics.limits(),
+            previous: config.held.clone(),
+            kinematics,
+            cameras,
+            config,
+        }
+    }
+
+    /// The current estimate (the start for the next frame).
+    pub fn current(&self) -> &[f64] {
+        &self.previous
+    }
+
+    /// Where each marker's sphere appears in each camera at `q`: (centre, area) or `None`.
+    fn predict(&self, q: &[f64]) -> Vec<Vec<Option<(Vector2<f64>, f64)>>> {
+        let centres = self.kinematics.marker_centres(q);
+        self.cameras
+            .iter()
+            .map(|cam| {
+                centres
+                    .iter()
+                    .zip(&self.radii)
+                    .map(|(c, &r)| cam.project_sphere(c, r).map(|s| (s.centre, s.area)))
+                    .collect()
+            })
+            .collect()
+    }
+
+    /// Estimates the joint angles from one blob per marker per camera (in camera, then marker
+    /// order, as the segmenter returns them).
+    pub fn estimate(&mut self, blobs: &[Vec<Blob>]) -> JointEstimate {
+        let previous = self.previous.clone();
+        let predicted = self.predict(&previous);
+        // Detections, judged against the previous estimate's predicted areas.
+        let detections: Vec<Vec<MarkerDetection>> = blobs
+            .iter()
+            .zip(&predicted)
+            .map(|(camera_blobs, camera_pred)| {
+                camera_blobs
+                    .iter()
+                    .zip(camera_pred)
+                    .map(|(blob, pred)| {
+                        let expected = pred.map_or(1.0, |p| p.1);
+                        MarkerDetection {
+                            visibility: Visibility::of(blob, expected),
+                            centroid: (blob.area > 0).then_some(blob.centroid),
+                            area: blob.area,
+                        }
+                    })
+                    .collect()
+            })
+            .collect();
+        let observations: Vec<(usize, usize, Vector2<f64>, f64)> = detections
+            .iter()
+            .enumerate()
+            .flat_map(|(c, cam)| {
+                cam.iter().enumerate().filter_map(move |(m, d)| {
+                    let weight = match d.visibility {
+                        Visibility::Whole => 1.0,
+                        Visibility::Partial => PARTIAL_WEIGHT,
+                        Visibility::Hidden => return None,
+                    };
+                    Some((c, m, d.centroid?, weight))
+                })
+            })
+            .collect();
+
+        let (q, sigma, residual_px) = self.fit(&observations, &previous);
+        self.previous.clone_from(&q);
+        let triangulated = self.triangulate(&detections, &q);
+        JointEstimate {
+            q,
+            sigma,
+            residual_px,
+            detections,
+            triangulated,
+            used: observations.len(),
+        }
+    }
+
+    /// Levenberg-Marquardt over the estimated joints.
+    fn fit(
+        &self,
+        observations: &[(usize, usize, Vector2<f64>, f64)],
+        start: &[f64],
+    ) -> (Vec<f64>, Vec<Option<f64>>, f64) {
+        let free: Vec<usize> = (0..start.len())
+            .filter(|&i| self.config.estimated[i])
+            .collect();
+        let n = free.len();
+        let prior = self.config.prior_weight.sqrt();
+        let residuals = |q: &[f64]| -> DVector<f64> {
+            let pred = self.predict(q);
+            let mut r = Vec::with_capacity(observations.len() * 2 + n);
+            for &(c, m, centroid, weight) in observations {
+                let w = weight.sqrt();
+                match pred[c][m] {
+                    Some((centre, _)) => {
+                        r.push(w * (centroid.x - centre.x));
+                        r.push(w * (centroid.y - centre.y));
+                    }
+                    // Behind the camera: a large, smooth penalty.
+                    None => {
+                        r.push(1e3);
+                        r.push(1e3);
+                    }
+                }
+            }
+            for &i in &free {
+                r.push(prior * (q[i] - start[i]));
+            }
+            DVector::from_vec(r)
+        };
+        let mut q = start.to_vec();
+        if n == 0 || observations.is_empty() {
+            return (q, vec![None; start.len()], 0.0);
+        }
+        let mut r = residuals(&q);
+        let mut cost = r.norm_squared();
+        let mut mu = 1e-3;
+        let h = 1e-6;
+        let mut jacobian = DMatrix::zeros(r.len(), n);
+        for _ in 0..30 {
+            for (k, &i) in free.iter().enumerate() {
+                let mut plus = q.clone();
+                let mut minus = q.clone();
+                plus[i] += h;
+                minus[i] -= h;
+                let d = (residuals(&plus) - residuals(&minus)) / (2.0 * h);
+                jacobian.set_column(k, &d);
+            }
+            // The model's residual is (observed - predicted): J here is d r / d q.
+            let jt = jacobian.transpose();
+            let jtj = &jt * &jacobian;
+            let grad = &jt * &r;
+            let mut improved = false;
+            for _ in 0..8 {
+                let mut a = jtj.clone();
+                for d in 0..n {
+                    a[(d, d)] += mu * (1.0 + jtj[(d, d)]);
+                }
+                let Some(step) = a.cholesky().map(|ch| ch.solve(&(-&grad))) else {
+                    mu *= 10.0;
+                    continue;
+                };
+                let mut trial = q.clone();
+                for (k, &i) in free.iter().enumerate() {
+                    trial[i] = (q[i] + step[k]).clamp(self.limits[i].0, self.limits[i].1);
+                }
+                let r_trial = residuals(&trial);
+                let cost_trial = r_trial.norm_squared();
+                if cost_trial < cost {
+                    let gain = cost - cost_trial;
+                    q = trial;
+                    r = r_trial;
+                    cost = cost_trial;
+                    mu = (mu * 0.3).max(1e-9);
+                    improved = gain > 1e-12 * (1.0 + cost);
+                    break;
+                }
+                mu *= 10.0;
+            }
+            if !improved {
+                break;
+            }
+        }
+        let m: f64 = observations.iter().map(|o| 2.0 * o.3).sum();
+        let image_cost: f64 = r.iter().take(observations.len() * 2).map(|x| x * x).sum();
+        let residual_px = (image_cost / m.max(1e-9)).sqrt();
+        // Covariance ~ s^2 (J^T J)^-1, with s the RMS residual (at least a quarter pixel).
+        let jtj = jacobian.transpose() * &jacobian;
+        let scale = residual_px.max(0.25).powi(2);
+        let inverse = jtj.try_inverse();
+        let mut sigma = vec![None; start.len()];
+        for (k, &i) in free.iter().enumerate() {
+            sigma[i] = inverse
+                .as_ref()
+                .map(|inv| (inv[(k, k)].max(0.0) * scale).sqrt())
+                .filter(|s| s.is_finite());
+        }
+        (q, sigma, residual_px)
+    }
+
+    /// Each marker seen whole by both cameras, triangulated from its centroids after removing the
+    /// offset between a sphere's image centre and its centre's projection (taken from the fit).
+    fn triangulate(
+        &self,
+        detections: &[Vec<MarkerDetection>],
+        q: &[f64],
+    ) -> Vec<Option<Point3<f64>>> {
+        let centres = self.kinematics.marker_centres(q);
+        (0..self.radii.len())
+            .map(|m| {
+                let rays: Vec<_> = self
+                    .cameras
+                    .iter()
+                    .zip(detections)
+                    .filter_map(|(cam, det)| {
+                        let d = det[m];
+                        if d.visibility != Visibility::Whole {
+                            return None;
+                        }
+                        let centroid = d.centroid?;
+                        let image = cam.project_sphere(&centres[m], self.radii[m])?;
+                        let projected = cam.project(&centres[m])?;
+                        Some(cam.back_project(&(centroid - (image.centre - projected))))
+                    })
+                    .collect();
+                (rays.len() >= 2).then(|| triangulate(&rays)).flatten()
+            })
+            .collect()
+    }
+
+    /// World positions of the markers at `q` (for the end effector and reports).
+    pub fn marker_centres(&self, q: &[f64]) -> Vec<Point3<f64>> {
+        self.kinematics.marker_centres(q)
+    }
+
+    /// The end effector at `q`.
+    pub fn end_effector(&self, q: &[f64]) -> Point3<f64> {
+        self.kinematics.end_effector(q)
+    }
+}
