@@ -15,7 +15,7 @@ use nalgebra::{DMatrix, DVector, Point3, Vector2};
 
 use crate::robot::{Kinematics, RobotDescription};
 use crate::vision::camera::triangulate;
-use crate::vision::{Blob, CameraCalibration};
+use crate::vision::{Blob, CameraCalibration, SphereImage};
 
 /// How much of a marker a camera sees, from its blob's area against the area expected there.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize)]
@@ -135,8 +135,8 @@ impl JointEstimator {
         &self.previous
     }
 
-    /// Where each marker's sphere appears in each camera at `q`: (centre, area) or `None`.
-    fn predict(&self, q: &[f64]) -> Vec<Vec<Option<(Vector2<f64>, f64)>>> {
+    /// Where each marker's sphere appears in each camera at `q`: per camera, per marker.
+    fn predict(&self, q: &[f64]) -> Vec<Vec<Option<SphereImage>>> {
         let centres = self.kinematics.marker_centres(q);
         self.cameras
             .iter()
@@ -144,7 +144,7 @@ impl JointEstimator {
                 centres
                     .iter()
                     .zip(&self.radii)
-                    .map(|(c, &r)| cam.project_sphere(c, r).map(|s| (s.centre, s.area)))
+                    .map(|(c, &r)| cam.project_sphere(c, r))
                     .collect()
             })
             .collect()
@@ -164,7 +164,7 @@ impl JointEstimator {
                     .iter()
                     .zip(camera_pred)
                     .map(|(blob, pred)| {
-                        let expected = pred.map_or(1.0, |p| p.1);
+                        let expected = pred.map_or(1.0, |p| p.area);
                         MarkerDetection {
                             visibility: Visibility::of(blob, expected),
                             centroid: (blob.area > 0).then_some(blob.centroid),
@@ -219,9 +219,9 @@ impl JointEstimator {
             for &(c, m, centroid, weight) in observations {
                 let w = weight.sqrt();
                 match pred[c][m] {
-                    Some((centre, _)) => {
-                        r.push(w * (centroid.x - centre.x));
-                        r.push(w * (centroid.y - centre.y));
+                    Some(image) => {
+                        r.push(w * (centroid.x - image.centre.x));
+                        r.push(w * (centroid.y - image.centre.y));
                     }
                     // Behind the camera: a large, smooth penalty.
                     None => {

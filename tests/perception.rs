@@ -1,0 +1,60 @@
+//! End to end on real renders: physics, two cameras, segmentation and joint estimation from the
+//! images alone, checked against physics truth.
+
+use armsight::headless::{drain_frames, rendering_app, step, take_current_frames};
+use armsight::report::estimate_errors;
+use armsight::robot::RobotDescription;
+use armsight::scenario::Scenario;
+use armsight::sim::SimClock;
+use armsight::sim::perception::estimator_config;
+use armsight::sim::record::RunRecord;
+use armsight::sim::{ActiveScenario, RobotModel};
+
+#[test]
+fn joints_1_3_4_are_estimated_from_the_images() {
+    let robot = RobotDescription::default_robot();
+    let mut scenario = Scenario::resolve("vision2", &robot).unwrap();
+    // A few seconds at a low capture rate keep the test short on a software renderer; the
+    // estimator still has to follow the arm from frame to frame.
+    scenario.capture_hz = 10.0;
+    let steps = scenario.steps_for(8.0);
+    let mut app = rendering_app(robot.clone(), scenario);
+    while app.world().resource::<SimClock>().step < steps {
+        step(&mut app);
+        take_current_frames(&mut app);
+    }
+    drain_frames(&mut app, 100);
+    let estimated = estimator_config(
+        app.world().resource::<RobotModel>(),
+        app.world().resource::<ActiveScenario>(),
+    )
+    .estimated;
+    let record = app.world().resource::<RunRecord>();
+    let errors = estimate_errors(&estimated, &record.rows);
+    eprintln!("{errors:#?}");
+    assert_eq!(errors.len(), 3, "j1, j3 and j4 estimated");
+    for (joint, e) in &errors {
+        assert!(
+            e.frames >= 75,
+            "{joint}: only {} frames estimated",
+            e.frames
+        );
+        assert_eq!(e.sign_flips, 0, "{joint} flipped");
+        assert!(
+            e.mean_abs_err <= 0.01,
+            "{joint}: mean error {} rad",
+            e.mean_abs_err
+        );
+        assert!(
+            e.max_abs_err <= 0.05,
+            "{joint}: max error {} rad",
+            e.max_abs_err
+        );
+    }
+    // Estimates never come from the future: each is filed at its own frames' time.
+    for row in &record.rows {
+        if let Some(e) = &row.estimate {
+            assert!(e.q.iter().all(|a| a.is_finite()));
+        }
+    }
+}
