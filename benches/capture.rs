@@ -7,7 +7,9 @@
 use std::path::Path;
 use std::time::Instant;
 
-use armsight::headless::{drain_frames, rendering_app, step, take_current_frames};
+use armsight::headless::{
+    capture_only_app, drain_frames, rendering_app, step, take_current_frames,
+};
 use armsight::robot::RobotDescription;
 use armsight::scenario::Scenario;
 use armsight::sim::capture::CaptureQueue;
@@ -21,9 +23,11 @@ fn main() {
         .and_then(|s| s.parse().ok())
         .unwrap_or(150);
     let robot = RobotDescription::default_robot();
-    println!("| size | pairs | pairs/s | ms/pair | request-to-arrival ms/frame | copy ms/frame |");
-    println!("| --- | --- | --- | --- | --- | --- |");
-    for (w, h) in [(800u32, 800u32), (640, 480)] {
+    println!(
+        "| size | pipeline | pairs | pairs/s | ms/pair | request-to-arrival ms/frame | copy ms/frame |"
+    );
+    println!("| --- | --- | --- | --- | --- | --- | --- |");
+    for (w, h, perceive) in [(800u32, 800u32, false), (640, 480, false), (800, 800, true)] {
         let text = armsight::scenario::BUILT_IN
             .iter()
             .find(|(n, _)| *n == "vision1")
@@ -33,7 +37,11 @@ fn main() {
         scenario.capture_width = w;
         scenario.capture_height = h;
         let steps_per_pair = scenario.steps_per_capture();
-        let mut app = rendering_app(robot.clone(), scenario);
+        let mut app = if perceive {
+            rendering_app(robot.clone(), scenario)
+        } else {
+            capture_only_app(robot.clone(), scenario)
+        };
         // Warm up: pipelines, buffers, the first frames.
         for _ in 0..10 * steps_per_pair {
             step(&mut app);
@@ -53,7 +61,12 @@ fn main() {
         let t = queue.timings;
         let frames = (t.frames - before.frames).max(1) as f64;
         println!(
-            "| {w} x {h} | {done} | {:.1} | {:.1} | {:.1} | {:.2} |",
+            "| {w} x {h} | {} | {done} | {:.1} | {:.1} | {:.1} | {:.2} |",
+            if perceive {
+                "capture + segment + estimate"
+            } else {
+                "capture"
+            },
             done as f64 / wall,
             wall * 1e3 / done as f64,
             (t.request_to_arrival_s - before.request_to_arrival_s) * 1e3 / frames,

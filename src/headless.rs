@@ -98,9 +98,28 @@ pub fn simulation_app(robot: RobotDescription, scenario: Scenario) -> App {
     app
 }
 
-/// A windowless app that simulates `scenario` and renders both cameras at its capture rate into
-/// CPU frames (see [`crate::sim::capture`]), one fixed step per `update()`, in sim time.
+/// A windowless app that simulates `scenario`, renders both cameras at its capture rate into CPU
+/// frames (see [`crate::sim::capture`]) and estimates the joints from them, one fixed step per
+/// `update()`, in sim time.
 pub fn rendering_app(robot: RobotDescription, scenario: Scenario) -> App {
+    let mut app = capture_app(robot, scenario);
+    app.add_plugins(PerceptionPlugin);
+    app.finish();
+    app.cleanup();
+    single_threaded(&mut app);
+    app
+}
+
+/// Like [`rendering_app`] without perception: the frames are captured and nothing else.
+pub fn capture_only_app(robot: RobotDescription, scenario: Scenario) -> App {
+    let mut app = capture_app(robot, scenario);
+    app.finish();
+    app.cleanup();
+    single_threaded(&mut app);
+    app
+}
+
+fn capture_app(robot: RobotDescription, scenario: Scenario) -> App {
     let step = Duration::from_secs_f64(scenario.timestep());
     let specs = CameraSpec::spec_pair(scenario.capture_width, scenario.capture_height).to_vec();
     let mut app = App::new();
@@ -127,12 +146,8 @@ pub fn rendering_app(robot: RobotDescription, scenario: Scenario) -> App {
         SceneVisualsPlugin,
         CapturePlugin { specs },
         LightPlugin,
-        PerceptionPlugin,
     ))
     .insert_resource(TimeUpdateStrategy::ManualDuration(step));
-    app.finish();
-    app.cleanup();
-    single_threaded(&mut app);
     app
 }
 
@@ -340,5 +355,7 @@ pub fn run(options: &RunOptions) -> Result<Summary, RunError> {
         &record.rows,
     )?;
     report::write_summary(&options.out.join("summary.json"), &summary)?;
+    report::write_summary_markdown(&options.out.join("summary.md"), &summary)?;
+    report::write_joint_plots(&options.out.join("plots"), &robot, &estimated, &record.rows)?;
     Ok(summary)
 }

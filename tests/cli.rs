@@ -45,6 +45,25 @@ fn run_writes_timeseries_and_summary() {
     // 2 s at 30 Hz: one row per captured instant, and every frame pair captured.
     assert_eq!(lines.count(), 60);
     assert_eq!(summary["captured_frames"], 60);
+    // Vision estimated the scenario's joints, and the report shows them.
+    for joint in ["j2", "j3", "j4"] {
+        let e = &summary["joints"][joint];
+        assert!(e["mean_abs_err"].as_f64().unwrap() < 0.05, "{joint}: {e}");
+        assert_eq!(e["sign_flips"], 0);
+    }
+    assert!(
+        summary["joints"].get("j1").is_none(),
+        "j1 is not estimated in vision1"
+    );
+    assert!(summary["detections"]["camera1"]["red"]["missed"].is_u64());
+    for file in [
+        "summary.md",
+        "plots/joint2.png",
+        "plots/joint3.png",
+        "plots/joint4.png",
+    ] {
+        assert!(out.join(file).is_file(), "{file} missing");
+    }
     for name in ["camera1_000000.png", "camera2_000030.png"] {
         let path = out.join("frames").join(name);
         let listing: Vec<_> = std::fs::read_dir(out.join("frames"))

@@ -1,4 +1,6 @@
-//! Reports of a run: the time series (CSV) and the summary (JSON).
+//! Reports of a run: the time series (CSV), the summary (JSON and markdown) and plots (PNG).
+
+pub mod plots;
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -300,6 +302,98 @@ pub fn write_timeseries(
 pub fn write_summary(path: &Path, summary: &Summary) -> Result<(), ReportError> {
     let text = serde_json::to_string_pretty(summary).expect("a summary always serialises");
     std::fs::write(path, text + "\n").map_err(|source| ReportError::Io {
+        file: path.to_path_buf(),
+        source,
+    })
+}
+
+/// Writes `plots/<joint>.png` for every estimated joint: estimate vs truth, and the error.
+pub fn write_joint_plots(
+    dir: &Path,
+    robot: &RobotDescription,
+    estimated: &[bool],
+    rows: &[RecordRow],
+) -> Result<Vec<std::path::PathBuf>, ReportError> {
+    std::fs::create_dir_all(dir).map_err(|source| ReportError::Io {
+        file: dir.to_path_buf(),
+        source,
+    })?;
+    let with_estimate: Vec<&RecordRow> = rows.iter().filter(|r| r.estimate.is_some()).collect();
+    if with_estimate.is_empty() {
+        return Ok(Vec::new());
+    }
+    let time: Vec<f64> = with_estimate.iter().map(|r| r.time).collect();
+    let mut written = Vec::new();
+    for (i, joint) in robot.joints.iter().enumerate() {
+        if !estimated[i] {
+            continue;
+        }
+        let truth: Vec<f64> = with_estimate.iter().map(|r| r.truth[i]).collect();
+        let estimate: Vec<f64> = with_estimate
+            .iter()
+            .map(|r| r.estimate.as_ref().expect("filtered").q[i])
+            .collect();
+        let path = dir.join(format!("{}.png", joint.name));
+        plots::plot_joint(
+            &path,
+            &plots::JointSeries {
+                name: &joint.name,
+                time: &time,
+                truth: &truth,
+                estimate: &estimate,
+            },
+        )?;
+        written.push(path);
+    }
+    Ok(written)
+}
+
+/// Writes `summary.md`: the run and, per estimated joint, vision's error, as a table.
+pub fn write_summary_markdown(path: &Path, summary: &Summary) -> Result<(), ReportError> {
+    let mut md = format!(
+        "# {} on {}\n\n{:.1} sim s in {:.1} wall s, {} camera frame pairs, {} estimated, \
+         mean fit residual {:.2} px.\n\n",
+        summary.scenario,
+        summary.robot,
+        summary.sim_s,
+        summary.wall_s,
+        summary.captured_frames,
+        summary.estimated_frames,
+        summary.mean_residual_px
+    );
+    if !summary.joints.is_empty() {
+        md.push_str(
+            "| joint | mean abs err (rad) | RMS (rad) | max abs (rad) | sign flips | frames |\n",
+        );
+        md.push_str("| --- | --- | --- | --- | --- | --- |\n");
+        for (joint, e) in &summary.joints {
+            md.push_str(&format!(
+                "| {joint} | {:.4} | {:.4} | {:.4} | {} | {} |\n",
+                e.mean_abs_err, e.rms_err, e.max_abs_err, e.sign_flips, e.frames
+            ));
+        }
+        md.push('\n');
+    }
+    if !summary.detections.is_empty() {
+        md.push_str("| camera | marker | missed | partial |\n| --- | --- | --- | --- |\n");
+        for (camera, markers) in &summary.detections {
+            for (marker, d) in markers {
+                md.push_str(&format!(
+                    "| {camera} | {marker} | {} | {} |\n",
+                    d.missed, d.partial
+                ));
+            }
+        }
+        md.push('\n');
+    }
+    md.push_str("| joint | physics vs command RMS (rad) | max (rad) | within limits |\n| --- | --- | --- | --- |\n");
+    for (joint, t) in &summary.physics_tracking {
+        md.push_str(&format!(
+            "| {joint} | {:.5} | {:.5} | {} |\n",
+            t.rms_err, t.max_abs_err, t.within_limits
+        ));
+    }
+    std::fs::write(path, md).map_err(|source| ReportError::Io {
         file: path.to_path_buf(),
         source,
     })
