@@ -9,6 +9,7 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
+use crate::data_file::{DataFileError, invalid, parse_ron, read_text};
 use crate::robot::RobotDescription;
 
 /// The scenarios shipped with the project: (name, RON text).
@@ -223,36 +224,9 @@ pub enum ScenarioError {
     /// Neither a built-in name nor a readable file.
     #[error("no scenario `{0}`: give a file path or one of the built-in names: {names}", names = built_in_names())]
     Unknown(String),
-    /// The file could not be read.
-    #[error("{file}: cannot read: {source}")]
-    Io {
-        /// The file.
-        file: PathBuf,
-        /// The underlying error.
-        source: std::io::Error,
-    },
-    /// The text is not a valid scenario (syntax, an unknown or missing field, a wrong type).
-    #[error("{file}:{line}:{column}: {message}")]
-    Parse {
-        /// The file.
-        file: PathBuf,
-        /// 1-based line.
-        line: usize,
-        /// 1-based column.
-        column: usize,
-        /// The parser's message, which names the field.
-        message: String,
-    },
-    /// A value is out of range or names a joint the robot lacks.
-    #[error("{file}: field `{field}`: {reason}")]
-    Invalid {
-        /// The file.
-        file: PathBuf,
-        /// The field's path.
-        field: String,
-        /// Why it is wrong.
-        reason: String,
-    },
+    /// The file could not be read or is not a valid scenario.
+    #[error(transparent)]
+    File(#[from] DataFileError),
 }
 
 fn built_in_names() -> String {
@@ -274,28 +248,13 @@ impl Scenario {
         if !path.exists() {
             return Err(ScenarioError::Unknown(name_or_path.into()));
         }
-        let text = std::fs::read_to_string(path).map_err(|source| ScenarioError::Io {
-            file: path.to_path_buf(),
-            source,
-        })?;
-        Self::parse(&text, path, robot)
+        Self::parse(&read_text(path)?, path, robot)
     }
 
     /// Parses and validates scenario text; `file` names it in errors.
     pub fn parse(text: &str, file: &Path, robot: &RobotDescription) -> Result<Self, ScenarioError> {
-        let scenario: Self = ron::from_str(text).map_err(|e| ScenarioError::Parse {
-            file: file.to_path_buf(),
-            line: e.span.start.line,
-            column: e.span.start.col,
-            message: e.code.to_string(),
-        })?;
-        scenario
-            .validate(robot)
-            .map_err(|(field, reason)| ScenarioError::Invalid {
-                file: file.to_path_buf(),
-                field,
-                reason,
-            })?;
+        let scenario: Self = parse_ron(text, file)?;
+        scenario.validate(robot).map_err(|e| invalid(file, e))?;
         Ok(scenario)
     }
 

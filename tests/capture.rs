@@ -9,19 +9,12 @@ use armsight::scenario::{JointSchedule, Scenario};
 use armsight::sim::SimClock;
 use armsight::sim::capture::{CameraRig, CpuFrame};
 use armsight::sim::record::RunRecord;
-use armsight::vision::{PaletteColour, SegmentOptions, Segmenter};
+use armsight::vision::segment::marker_palette;
+use armsight::vision::{SegmentOptions, Segmenter};
 use bevy::prelude::*;
 
 fn marker_segmenter(robot: &RobotDescription) -> Segmenter {
-    let palette: Vec<PaletteColour> = robot
-        .markers
-        .iter()
-        .map(|m| PaletteColour {
-            name: m.name.clone(),
-            rgb: m.colour.to_array(),
-        })
-        .collect();
-    Segmenter::new(&palette, SegmentOptions::default())
+    Segmenter::new(&marker_palette(robot), SegmentOptions::default())
 }
 
 /// Runs `scenario` for `seconds` with rendering; returns every frame pair and the run record.

@@ -5,10 +5,12 @@
 
 use std::collections::HashSet;
 use std::fmt;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
+
+use crate::data_file::{DataFileError, parse_ron, read_text};
 
 /// The robot description shipped with the project (SPEC's `ivr2021`), embedded so that the core path
 /// needs no file system (the browser build has none).
@@ -170,48 +172,12 @@ pub struct RobotDescription {
 }
 
 /// Why a robot description could not be used.
-#[derive(Debug, thiserror::Error)]
-pub enum DescriptionError {
-    /// The file could not be read.
-    #[error("{file}: cannot read: {source}")]
-    Io {
-        /// The file.
-        file: PathBuf,
-        /// The underlying error.
-        source: std::io::Error,
-    },
-    /// The text is not a valid description (syntax, an unknown or missing field, a wrong type).
-    #[error("{file}:{line}:{column}: {message}")]
-    Parse {
-        /// The file.
-        file: PathBuf,
-        /// 1-based line of the problem.
-        line: usize,
-        /// 1-based column of the problem.
-        column: usize,
-        /// What the parser says, which names the field.
-        message: String,
-    },
-    /// A value is out of range or refers to something that does not exist.
-    #[error("{file}: field `{field}`: {reason}")]
-    Invalid {
-        /// The file.
-        file: PathBuf,
-        /// The path of the field, e.g. `joints[1].limits`.
-        field: String,
-        /// Why it is wrong.
-        reason: String,
-    },
-}
+pub type DescriptionError = DataFileError;
 
 impl RobotDescription {
     /// Loads and validates a description file.
     pub fn load(path: &Path) -> Result<Self, DescriptionError> {
-        let text = std::fs::read_to_string(path).map_err(|source| DescriptionError::Io {
-            file: path.to_path_buf(),
-            source,
-        })?;
-        Self::parse(&text, path)
+        Self::parse(&read_text(path)?, path)
     }
 
     /// The robot shipped with the project (SPEC's `ivr2021`).
@@ -222,12 +188,7 @@ impl RobotDescription {
 
     /// Parses and validates description text; `file` names it in errors.
     pub fn parse(text: &str, file: &Path) -> Result<Self, DescriptionError> {
-        let description: Self = ron::from_str(text).map_err(|e| DescriptionError::Parse {
-            file: file.to_path_buf(),
-            line: e.span.start.line,
-            column: e.span.start.col,
-            message: e.code.to_string(),
-        })?;
+        let description: Self = parse_ron(text, file)?;
         description.validate(file)?;
         Ok(description)
     }

@@ -9,7 +9,8 @@ use super::record::RunRecord;
 use super::{ActiveScenario, RobotModel};
 use crate::PipelineStage;
 use crate::estimate::{EstimatorConfig, JointEstimate, JointEstimator};
-use crate::vision::{Blob, PaletteColour, SegmentOptions, Segmenter};
+use crate::vision::segment::marker_palette;
+use crate::vision::{Blob, SegmentOptions, Segmenter};
 
 /// Weight of the estimator's pull towards its previous estimate (px^2 per rad^2).
 pub const PRIOR_WEIGHT: f64 = 1e-2;
@@ -78,17 +79,11 @@ fn setup_perception(
     scenario: Res<ActiveScenario>,
     rig: Res<CameraRig>,
 ) {
-    let palette: Vec<PaletteColour> = model
-        .description
-        .markers
-        .iter()
-        .map(|m| PaletteColour {
-            name: m.name.clone(),
-            rgb: m.colour.to_array(),
-        })
-        .collect();
     commands.insert_resource(Perception {
-        segmenter: Segmenter::new(&palette, SegmentOptions::default()),
+        segmenter: Segmenter::new(
+            &marker_palette(&model.description),
+            SegmentOptions::default(),
+        ),
         estimator: JointEstimator::new(
             &model.description,
             rig.calibrations.clone(),

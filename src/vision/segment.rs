@@ -21,6 +21,18 @@ pub struct PaletteColour {
     pub rgb: [f64; 3],
 }
 
+/// The palette of a robot's markers, in marker order.
+pub fn marker_palette(robot: &crate::robot::RobotDescription) -> Vec<PaletteColour> {
+    robot
+        .markers
+        .iter()
+        .map(|m| PaletteColour {
+            name: m.name.clone(),
+            rgb: m.colour.to_array(),
+        })
+        .collect()
+}
+
 /// Settings of the classifier.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SegmentOptions {
