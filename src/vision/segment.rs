@@ -188,9 +188,14 @@ impl Segmenter {
             let mut row_min = [u32::MAX; MAX_COLOURS + 1];
             let mut row_max = [0u32; MAX_COLOURS + 1];
             for (u, px) in row.chunks_exact(4).enumerate() {
-                let class = self.lut[((px[0] as usize >> 3) << 10)
-                    | ((px[1] as usize >> 3) << 5)
-                    | (px[2] as usize >> 3)] as usize;
+                // One read of the pixel; the table index is the top five bits of r, g and b.
+                let p = u32::from_le_bytes([px[0], px[1], px[2], px[3]]);
+                let index = ((p >> 3) & 0x1f) << 10 | ((p >> 11) & 0x1f) << 5 | ((p >> 19) & 0x1f);
+                let class = self.lut[index as usize] as usize;
+                if class == 0 {
+                    // Background: most pixels, in long runs, so this branch predicts well.
+                    continue;
+                }
                 let s = &mut row_sums[class];
                 s[0] += 1;
                 s[1] += u as u64;

@@ -1,0 +1,46 @@
+//! Segmentation speed on real rendered 800 x 800 frames: all five colours (four markers and the
+//! orange target) in one pass, one thread.
+
+use armsight::robot::RobotDescription;
+use armsight::sim::visuals::TARGET_COLOUR;
+use armsight::vision::segment::marker_palette;
+use armsight::vision::{PaletteColour, SegmentOptions, Segmenter};
+use criterion::{Criterion, Throughput, criterion_group, criterion_main};
+use std::hint::black_box;
+
+fn frame(name: &str) -> (Vec<u8>, u32, u32) {
+    let path = format!("{}/benches/fixtures/{name}", env!("CARGO_MANIFEST_DIR"));
+    let image = image::open(&path).expect("fixture frame").to_rgba8();
+    let (w, h) = image.dimensions();
+    (image.into_raw(), w, h)
+}
+
+fn segment(c: &mut Criterion) {
+    let robot = RobotDescription::default_robot();
+    let mut palette = marker_palette(&robot);
+    palette.push(PaletteColour {
+        name: "target".into(),
+        rgb: TARGET_COLOUR.to_array(),
+    });
+    let segmenter = Segmenter::new(&palette, SegmentOptions::default());
+    let mut group = c.benchmark_group("segment");
+    for name in [
+        "camera1_vision1_frame200.png",
+        "camera2_vision1_frame200.png",
+    ] {
+        let (rgba, w, h) = frame(name);
+        let blobs = segmenter.segment(&rgba, w, h).unwrap();
+        assert!(
+            blobs[..4].iter().all(|b| b.area > 0),
+            "every marker is in the fixture"
+        );
+        group.throughput(Throughput::Elements(1));
+        group.bench_function(format!("{w}x{h}_five_colours_{}", &name[..7]), |b| {
+            b.iter(|| segmenter.segment(black_box(&rgba), w, h).unwrap())
+        });
+    }
+    group.finish();
+}
+
+criterion_group!(benches, segment);
+criterion_main!(benches);
