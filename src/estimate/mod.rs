@@ -109,6 +109,8 @@ pub struct JointEstimator {
     cameras: Vec<CameraCalibration>,
     config: EstimatorConfig,
     previous: Vec<f64>,
+    /// The estimate before `previous`, for a constant-rate prediction.
+    before: Option<Vec<f64>>,
 }
 
 impl JointEstimator {
@@ -124,6 +126,7 @@ impl JointEstimator {
             radii: robot.markers.iter().map(|m| m.radius).collect(),
             limits: kinematics.limits(),
             previous: config.held.clone(),
+            before: None,
             kinematics,
             cameras,
             config,
@@ -153,7 +156,19 @@ impl JointEstimator {
     /// Estimates the joint angles from one blob per marker per camera (in camera, then marker
     /// order, as the segmenter returns them).
     pub fn estimate(&mut self, blobs: &[Vec<Blob>]) -> JointEstimate {
-        let previous = self.previous.clone();
+        // The start and the prior: the last two estimates extrapolated at a constant rate (the
+        // frames come at a fixed rate), which carries a joint through moments the images cannot
+        // see it, rather than freezing it there.
+        let previous: Vec<f64> = match &self.before {
+            Some(before) => self
+                .previous
+                .iter()
+                .zip(before)
+                .zip(&self.limits)
+                .map(|((p, b), &(lo, hi))| (2.0 * p - b).clamp(lo, hi))
+                .collect(),
+            None => self.previous.clone(),
+        };
         let predicted = self.predict(&previous);
         // Detections, judged against the previous estimate's predicted areas.
         let detections: Vec<Vec<MarkerDetection>> = blobs
@@ -190,7 +205,7 @@ impl JointEstimator {
             .collect();
 
         let (q, sigma, residual_px) = self.fit(&observations, &previous);
-        self.previous.clone_from(&q);
+        self.before = Some(std::mem::replace(&mut self.previous, q.clone()));
         let triangulated = self.triangulate(&detections, &q);
         JointEstimate {
             q,

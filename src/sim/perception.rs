@@ -13,7 +13,7 @@ use crate::vision::segment::marker_palette;
 use crate::vision::{Blob, SegmentOptions, Segmenter};
 
 /// Weight of the estimator's pull towards its previous estimate (px^2 per rad^2).
-pub const PRIOR_WEIGHT: f64 = 1e-2;
+pub const PRIOR_WEIGHT: f64 = 1.0;
 
 /// The segmenter and the estimator of this run.
 #[derive(Resource, Debug)]
