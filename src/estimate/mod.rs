@@ -360,3 +360,125 @@ impl JointEstimator {
         self.kinematics.end_effector(q)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::vision::CameraSpec;
+
+    fn estimator(
+        estimated: [bool; 4],
+    ) -> (JointEstimator, Kinematics, Vec<CameraCalibration>, Vec<f64>) {
+        let robot = RobotDescription::default_robot();
+        let cameras: Vec<CameraCalibration> = CameraSpec::spec_pair(800, 800)
+            .iter()
+            .map(CameraSpec::calibration)
+            .collect();
+        let config = EstimatorConfig {
+            estimated: estimated.to_vec(),
+            held: vec![0.0; 4],
+            prior_weight: 1.0,
+        };
+        let radii = robot.markers.iter().map(|m| m.radius).collect();
+        (
+            JointEstimator::new(&robot, cameras.clone(), config),
+            Kinematics::new(&robot),
+            cameras,
+            radii,
+        )
+    }
+
+    /// Ideal blobs: each marker's exact sphere image, as if nothing hid anything.
+    fn ideal_blobs(
+        k: &Kinematics,
+        cameras: &[CameraCalibration],
+        radii: &[f64],
+        q: &[f64],
+    ) -> Vec<Vec<Blob>> {
+        let centres = k.marker_centres(q);
+        cameras
+            .iter()
+            .map(|cam| {
+                centres
+                    .iter()
+                    .zip(radii)
+                    .map(|(c, &r)| {
+                        let image = cam.project_sphere(c, r).unwrap();
+                        Blob {
+                            area: image.area.round() as u64,
+                            centroid: image.centre,
+                            ..Blob::default()
+                        }
+                    })
+                    .collect()
+            })
+            .collect()
+    }
+
+    #[test]
+    fn follows_a_moving_arm_from_ideal_blobs() {
+        let (mut est, k, cameras, radii) = estimator([false, true, true, true]);
+        // vision1's motion, sampled at 30 Hz for 10 s.
+        for i in 1..=300 {
+            let t = i as f64 / 30.0;
+            let q = [
+                0.0,
+                std::f64::consts::FRAC_PI_2 * (std::f64::consts::PI * t / 15.0).sin(),
+                std::f64::consts::FRAC_PI_2 * (std::f64::consts::PI * t / 20.0).sin(),
+                std::f64::consts::FRAC_PI_2 * (std::f64::consts::PI * t / 18.0).sin(),
+            ];
+            let e = est.estimate(&ideal_blobs(&k, &cameras, &radii, &q));
+            for j in 1..4 {
+                assert!(
+                    (e.q[j] - q[j]).abs() < 1e-3,
+                    "t {t}: joint {} {} vs {}",
+                    j + 1,
+                    e.q[j],
+                    q[j]
+                );
+            }
+            assert_eq!(e.q[0], 0.0, "a held joint stays held");
+            assert!(e.residual_px < 0.05, "{}", e.residual_px);
+            // Every marker is whole in both views, so all of them triangulate, onto the truth.
+            for (m, p) in e.triangulated.iter().enumerate() {
+                let truth = k.marker_centres(&q)[m];
+                assert!((p.unwrap() - truth).norm() < 1e-3, "marker {m}");
+            }
+        }
+    }
+
+    #[test]
+    fn garbage_blobs_give_finite_in_limit_angles() {
+        let (mut est, _, _, _) = estimator([true; 4]);
+        let mut state = 0x2545f4914f6cdd1du64;
+        let mut next = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 11) as f64 / (1u64 << 53) as f64
+        };
+        for _ in 0..200 {
+            let blobs: Vec<Vec<Blob>> = (0..2)
+                .map(|_| {
+                    (0..4)
+                        .map(|_| Blob {
+                            area: (next() * 3000.0) as u64,
+                            centroid: Vector2::new(
+                                next() * 2000.0 - 600.0,
+                                next() * 2000.0 - 600.0,
+                            ),
+                            ..Blob::default()
+                        })
+                        .collect()
+                })
+                .collect();
+            let e = est.estimate(&blobs);
+            let limits = Kinematics::new(&RobotDescription::default_robot()).limits();
+            for (a, (lo, hi)) in e.q.iter().zip(limits) {
+                assert!(a.is_finite() && *a >= lo && *a <= hi, "{a}");
+            }
+            assert!(e.residual_px.is_finite());
+            assert!(e.sigma.iter().flatten().all(|s| s.is_finite()));
+        }
+    }
+}

@@ -364,4 +364,76 @@ mod tests {
             assert_eq!(s.classify(r, g, b), None, "({r}, {g}, {b})");
         }
     }
+
+    #[test]
+    fn marker_at_the_border_and_overlapping_markers() {
+        let s = Segmenter::new(&palette(), SegmentOptions::default());
+        // A red disc cut by the left border: only its inside half is counted.
+        let blobs = s
+            .segment(
+                &frame(100, 100, &[(0.0, 50.0, 10.0, [0.8, 0.0, 0.0], 1.0)]),
+                100,
+                100,
+            )
+            .unwrap();
+        let red = blobs[3];
+        assert!(
+            (red.area as f64 - std::f64::consts::PI * 50.0).abs() < 10.0,
+            "{red:?}"
+        );
+        assert_eq!(red.bounds[0], 0);
+        assert!(red.centroid.x > 3.0 && red.centroid.x < 6.0, "{red:?}");
+        // Blue drawn over yellow: yellow loses the covered part, blue is whole, nothing merges.
+        let discs = [
+            (50.0, 50.0, 15.0, [0.8, 0.8, 0.0], 1.0),
+            (62.0, 50.0, 8.0, [0.0, 0.0, 0.8], 1.0),
+        ];
+        let blobs = s.segment(&frame(100, 100, &discs), 100, 100).unwrap();
+        let (yellow, blue) = (blobs[1], blobs[2]);
+        assert!(
+            (blue.area as f64 - std::f64::consts::PI * 64.0).abs() < 8.0,
+            "{blue:?}"
+        );
+        assert!((blue.centroid - Vector2::new(62.0, 50.0)).norm() < 0.1);
+        assert!((yellow.area as f64) < std::f64::consts::PI * 225.0 * 0.95);
+        assert!(
+            yellow.centroid.x < 50.0,
+            "the hidden part pulls yellow's centroid away"
+        );
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(64))]
+
+        #[test]
+        fn random_frames_never_panic_or_give_nan(
+            w in 1u32..64,
+            h in 1u32..64,
+            seed in proptest::prelude::any::<u64>(),
+        ) {
+            let s = Segmenter::new(&palette(), SegmentOptions::default());
+            let mut state = seed | 1;
+            let data: Vec<u8> = (0..w * h * 4)
+                .map(|_| {
+                    state ^= state << 13;
+                    state ^= state >> 7;
+                    state ^= state << 17;
+                    state as u8
+                })
+                .collect();
+            let blobs = s.segment(&data, w, h).unwrap();
+            for b in blobs {
+                proptest::prop_assert!(b.centroid.iter().all(|c| c.is_finite()));
+                let [uu, uv, vv] = b.second_moments;
+                proptest::prop_assert!(uu.is_finite() && uv.is_finite() && vv.is_finite());
+                // Variances are never negative, and the covariance is bounded by them.
+                proptest::prop_assert!(uu > -1e-9 && vv > -1e-9);
+                proptest::prop_assert!(uv * uv <= uu * vv + 1e-6);
+                if b.area > 0 {
+                    proptest::prop_assert!(b.centroid.x >= 0.0 && b.centroid.x <= w as f64);
+                    proptest::prop_assert!(b.centroid.y >= 0.0 && b.centroid.y <= h as f64);
+                }
+            }
+        }
+    }
 }
