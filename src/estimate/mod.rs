@@ -428,14 +428,8 @@ mod tests {
                 std::f64::consts::FRAC_PI_2 * (std::f64::consts::PI * t / 18.0).sin(),
             ];
             let e = est.estimate(&ideal_blobs(&k, &cameras, &radii, &q));
-            for j in 1..4 {
-                assert!(
-                    (e.q[j] - q[j]).abs() < 1e-3,
-                    "t {t}: joint {} {} vs {}",
-                    j + 1,
-                    e.q[j],
-                    q[j]
-                );
+            for (j, (a, b)) in e.q.iter().zip(&q).enumerate().skip(1) {
+                assert!((a - b).abs() < 1e-3, "t {t}: joint {}: {a} vs {b}", j + 1);
             }
             assert_eq!(e.q[0], 0.0, "a held joint stays held");
             assert!(e.residual_px < 0.05, "{}", e.residual_px);
