@@ -3,6 +3,7 @@
 use std::path::Path;
 use std::sync::Once;
 
+use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 use plotters::style::FontStyle;
 
@@ -38,6 +39,40 @@ fn plot_error(path: &Path, e: impl std::fmt::Display) -> ReportError {
     }
 }
 
+type Chart<'a, 'b> =
+    ChartContext<'a, BitMapBackend<'b>, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
+
+/// Draws one labelled line (x = time) and its legend entry.
+fn line<'a, 'b: 'a>(
+    path: &Path,
+    chart: &mut Chart<'a, 'b>,
+    time: &[f64],
+    values: &[f64],
+    style: ShapeStyle,
+    label: &str,
+) -> Result<(), ReportError> {
+    chart
+        .draw_series(LineSeries::new(
+            time.iter().copied().zip(values.iter().copied()),
+            style,
+        ))
+        .map_err(|e| plot_error(path, e))?
+        .label(label)
+        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], style));
+    Ok(())
+}
+
+/// Draws the legend box in the upper right.
+fn legend<'a, 'b: 'a>(path: &Path, chart: &mut Chart<'a, 'b>) -> Result<(), ReportError> {
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .position(SeriesLabelPosition::UpperRight)
+        .draw()
+        .map_err(|e| plot_error(path, e))
+}
+
 /// Writes a two-panel PNG: estimate and truth against time, and the error against time.
 pub fn plot_joint(path: &Path, series: &JointSeries) -> Result<(), ReportError> {
     register_font();
@@ -70,38 +105,24 @@ pub fn plot_joint(path: &Path, series: &JointSeries) -> Result<(), ReportError> 
         .draw()
         .map_err(err)?;
     let truth_style = ShapeStyle::from(&BLACK).stroke_width(2);
-    chart
-        .draw_series(LineSeries::new(
-            series
-                .time
-                .iter()
-                .copied()
-                .zip(series.truth.iter().copied()),
-            truth_style,
-        ))
-        .map_err(err)?
-        .label("truth (physics)")
-        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], truth_style));
+    line(
+        path,
+        &mut chart,
+        series.time,
+        series.truth,
+        truth_style,
+        "truth (physics)",
+    )?;
     let estimate_style = ShapeStyle::from(&RGBColor(220, 60, 30)).stroke_width(1);
-    chart
-        .draw_series(LineSeries::new(
-            series
-                .time
-                .iter()
-                .copied()
-                .zip(series.estimate.iter().copied()),
-            estimate_style,
-        ))
-        .map_err(err)?
-        .label("estimate (vision)")
-        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], estimate_style));
-    chart
-        .configure_series_labels()
-        .background_style(WHITE.mix(0.8))
-        .border_style(BLACK)
-        .position(SeriesLabelPosition::UpperRight)
-        .draw()
-        .map_err(err)?;
+    line(
+        path,
+        &mut chart,
+        series.time,
+        series.estimate,
+        estimate_style,
+        "estimate (vision)",
+    )?;
+    legend(path, &mut chart)?;
 
     let errors: Vec<f64> = series
         .estimate
@@ -123,21 +144,15 @@ pub fn plot_joint(path: &Path, series: &JointSeries) -> Result<(), ReportError> 
         .draw()
         .map_err(err)?;
     let error_style = ShapeStyle::from(&RGBColor(30, 90, 200)).stroke_width(1);
-    chart
-        .draw_series(LineSeries::new(
-            series.time.iter().copied().zip(errors.iter().copied()),
-            error_style,
-        ))
-        .map_err(err)?
-        .label("estimate - truth")
-        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], error_style));
-    chart
-        .configure_series_labels()
-        .background_style(WHITE.mix(0.8))
-        .border_style(BLACK)
-        .position(SeriesLabelPosition::UpperRight)
-        .draw()
-        .map_err(err)?;
+    line(
+        path,
+        &mut chart,
+        series.time,
+        &errors,
+        error_style,
+        "estimate - truth",
+    )?;
+    legend(path, &mut chart)?;
     root.present().map_err(err)?;
     Ok(())
 }
