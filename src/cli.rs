@@ -6,6 +6,7 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 use armsight::headless::{self, RunOptions};
+use armsight::robot::{IkOptions, Kinematics};
 use armsight::scenario::{DEFAULT_SCENARIO, Scenario};
 
 /// A robot-vision simulator: a 4-joint arm, two cameras, segmentation, triangulation, joint
@@ -51,6 +52,36 @@ enum Command {
         #[arg(long, value_name = "N")]
         save_frames: Option<u64>,
     },
+    /// Forward kinematics: the end effector and every marker centre at these joint angles (rad),
+    /// in the frame of joint1 (SPEC's frame of K(q)).
+    #[command(allow_negative_numbers = true)]
+    Fk {
+        /// One angle per joint (rad).
+        #[arg(required = true)]
+        q: Vec<f64>,
+        /// A robot description file instead of the built-in ivr2021.
+        #[arg(long)]
+        robot: Option<PathBuf>,
+        /// Print JSON.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Inverse kinematics: joint angles that put the end effector at X Y Z (frame of joint1).
+    #[command(allow_negative_numbers = true)]
+    Ik {
+        /// Target x, y, z (m), frame of joint1.
+        #[arg(num_args = 3, required = true)]
+        target: Vec<f64>,
+        /// Joints held at 0, by name (`joint2`) or short name (`j2`); repeatable.
+        #[arg(long)]
+        freeze: Vec<String>,
+        /// A robot description file instead of the built-in ivr2021.
+        #[arg(long)]
+        robot: Option<PathBuf>,
+        /// Print JSON.
+        #[arg(long)]
+        json: bool,
+    },
 }
 
 pub fn main() -> ExitCode {
@@ -78,6 +109,13 @@ pub fn main() -> ExitCode {
             capture: !no_capture,
             save_frames,
         }),
+        Command::Fk { q, robot, json } => fk(&q, robot, json),
+        Command::Ik {
+            target,
+            freeze,
+            robot,
+            json,
+        } => ik(&target, &freeze, robot, json),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -140,6 +178,106 @@ fn run(options: RunOptions) -> Result<(), String> {
         summary.captured_frames as f64 / summary.wall_s.max(1e-9)
     );
     println!("wrote {}", options.out.display());
+    Ok(())
+}
+
+fn fk(q: &[f64], robot: Option<PathBuf>, json: bool) -> Result<(), String> {
+    let robot = headless::load_robot(robot.as_deref()).map_err(|e| e.to_string())?;
+    let k = Kinematics::new(&robot);
+    if q.len() != k.joint_count() {
+        return Err(format!(
+            "robot `{}` has {} joints ({}); got {} angles",
+            robot.name,
+            k.joint_count(),
+            robot.joint_names().join(", "),
+            q.len()
+        ));
+    }
+    if q.iter().any(|a| !a.is_finite()) {
+        return Err("every angle must be a finite number".into());
+    }
+    let origin = k.reference_origin();
+    let ee = k.end_effector(q).coords - origin;
+    let markers: Vec<(String, [f64; 3])> = robot
+        .markers
+        .iter()
+        .zip(k.marker_centres(q))
+        .map(|(m, c)| (m.name.clone(), (c.coords - origin).into()))
+        .collect();
+    if json {
+        let markers: serde_json::Map<String, serde_json::Value> = markers
+            .iter()
+            .map(|(n, p)| (n.clone(), serde_json::json!(p)))
+            .collect();
+        println!(
+            "{}",
+            serde_json::json!({ "end_effector": [ee.x, ee.y, ee.z], "markers": markers })
+        );
+    } else {
+        println!("end effector: {:.6} {:.6} {:.6}", ee.x, ee.y, ee.z);
+        for (name, p) in &markers {
+            println!("{name:>12}: {:.6} {:.6} {:.6}", p[0], p[1], p[2]);
+        }
+    }
+    Ok(())
+}
+
+fn ik(target: &[f64], freeze: &[String], robot: Option<PathBuf>, json: bool) -> Result<(), String> {
+    let robot = headless::load_robot(robot.as_deref()).map_err(|e| e.to_string())?;
+    let k = Kinematics::new(&robot);
+    if target.iter().any(|a| !a.is_finite()) {
+        return Err("the target must be three finite numbers".into());
+    }
+    let mut frozen = Vec::new();
+    for name in freeze {
+        let index = robot
+            .joint_index(name)
+            .or_else(|| {
+                name.strip_prefix('j')
+                    .and_then(|n| n.parse::<usize>().ok())
+                    .filter(|&n| n >= 1 && n <= robot.joints.len())
+                    .map(|n| n - 1)
+            })
+            .ok_or_else(|| {
+                format!(
+                    "--freeze {name}: no such joint (the joints are {}, or j1..j{})",
+                    robot.joint_names().join(", "),
+                    robot.joints.len()
+                )
+            })?;
+        frozen.push(index);
+    }
+    let goal = nalgebra::Point3::from(
+        nalgebra::Vector3::new(target[0], target[1], target[2]) + k.reference_origin(),
+    );
+    let options = IkOptions {
+        frozen,
+        ..IkOptions::default()
+    };
+    let solution = k.solve_ik(&goal, &vec![0.0; k.joint_count()], &options);
+    if json {
+        println!(
+            "{}",
+            serde_json::json!({
+                "q": solution.q,
+                "converged": solution.converged,
+                "residual_m": solution.residual,
+                "iterations": solution.iterations,
+            })
+        );
+    } else {
+        let q: Vec<String> = solution.q.iter().map(|a| format!("{a:.6}")).collect();
+        println!("q: {}", q.join(" "));
+        println!(
+            "converged: {} (residual {:.3e} m, {} iterations)",
+            solution.converged, solution.residual, solution.iterations
+        );
+        if !solution.converged {
+            println!(
+                "the target is out of reach: this is the closest pose within the joint limits"
+            );
+        }
+    }
     Ok(())
 }
 

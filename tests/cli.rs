@@ -180,3 +180,42 @@ fn no_graphics_adapter_is_one_clear_line() {
     assert!(!stderr.contains("panicked"), "{stderr}");
     let _ = std::fs::remove_dir_all(&out);
 }
+
+#[test]
+fn fk_and_ik_at_the_command_line() {
+    // Seed report 001's first table row, q = (1, 0, 1, 1): its FK column is (4.610, -0.160, 6.546).
+    let o = armsight(&["fk", "1", "0", "1", "1", "--json"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let ee: Vec<f64> = serde_json::from_value(v["end_effector"].clone()).unwrap();
+    for (a, b) in ee.iter().zip([4.610, -0.160, 6.546]) {
+        assert!((a - b).abs() < 1e-3, "{ee:?}");
+    }
+    assert_eq!(v["markers"]["green"], serde_json::json!([0.0, 0.0, 0.35]));
+
+    // And back: IK with joint2 frozen recovers a pose that reaches the same point.
+    let o = armsight(&[
+        "ik",
+        "4.610058",
+        "-0.160084",
+        "6.546362",
+        "--freeze",
+        "j2",
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["converged"], true);
+    assert!(v["residual_m"].as_f64().unwrap() < 1e-6);
+    assert_eq!(v["q"][1], 0.0);
+
+    // Out of reach: the closest pose, not converged, no NaN.
+    let o = armsight(&["ik", "30", "0", "4", "--freeze", "joint2", "--json"]);
+    assert!(o.status.success());
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["converged"], false);
+    assert!((v["residual_m"].as_f64().unwrap() - 24.0).abs() < 1e-6);
+
+    fails_with(&["fk", "1", "2", "3"], "has 4 joints");
+    fails_with(&["ik", "1", "2", "3", "--freeze", "j9"], "no such joint");
+}
