@@ -92,6 +92,12 @@ pub fn simulation_app(robot: RobotDescription, scenario: Scenario) -> App {
         SimulationPlugin { robot, scenario },
     ))
     .insert_resource(TimeUpdateStrategy::ManualDuration(step));
+    ready(app)
+}
+
+/// Finishes building a headless app (we drive `update()` ourselves, so no runner does it), with
+/// every main-world schedule on the calling thread.
+fn ready(mut app: App) -> App {
     app.finish();
     app.cleanup();
     single_threaded(&mut app);
@@ -104,19 +110,12 @@ pub fn simulation_app(robot: RobotDescription, scenario: Scenario) -> App {
 pub fn rendering_app(robot: RobotDescription, scenario: Scenario) -> App {
     let mut app = capture_app(robot, scenario);
     app.add_plugins(PerceptionPlugin);
-    app.finish();
-    app.cleanup();
-    single_threaded(&mut app);
-    app
+    ready(app)
 }
 
 /// Like [`rendering_app`] without perception: the frames are captured and nothing else.
 pub fn capture_only_app(robot: RobotDescription, scenario: Scenario) -> App {
-    let mut app = capture_app(robot, scenario);
-    app.finish();
-    app.cleanup();
-    single_threaded(&mut app);
-    app
+    ready(capture_app(robot, scenario))
 }
 
 fn capture_app(robot: RobotDescription, scenario: Scenario) -> App {
@@ -220,15 +219,17 @@ pub fn single_threaded(app: &mut App) {
     }
 }
 
-/// Advances `app` until the sim clock reaches `steps`, calling `progress` with the step count.
-pub fn run_steps(app: &mut App, steps: u64, mut progress: impl FnMut(u64)) {
+/// Advances `app` one [`step`] at a time until the sim clock reaches `steps`, calling
+/// `after_step` with the app and the step count after each step.
+pub fn run_steps(app: &mut App, steps: u64, mut after_step: impl FnMut(&mut App, u64)) {
     loop {
         let done = app.world().resource::<SimClock>().step;
-        progress(done);
         if done >= steps {
             break;
         }
         step(app);
+        let done = app.world().resource::<SimClock>().step;
+        after_step(app, done);
     }
 }
 
@@ -293,18 +294,13 @@ pub fn run(options: &RunOptions) -> Result<Summary, RunError> {
         .progress_chars("=> "),
     );
     bar.set_prefix(name.clone());
-    loop {
-        let done = app.world().resource::<SimClock>().step;
+    run_steps(&mut app, steps, |app, done| {
+        save(take_current_frames(app));
         if done.is_multiple_of(30) || done == steps {
             bar.set_position(done);
             bar.set_message(format!("{:.1}/{:.1}", done as f64 / physics_hz, duration));
         }
-        if done >= steps {
-            break;
-        }
-        step(&mut app);
-        save(take_current_frames(&mut app));
-    }
+    });
     if options.capture {
         save(drain_frames(&mut app, 100));
     }

@@ -3,10 +3,9 @@
 
 use std::path::Path;
 
-use armsight::headless::{drain_frames, rendering_app, step, take_current_frames};
+use armsight::headless::{drain_frames, rendering_app, run_steps, take_current_frames};
 use armsight::robot::{Kinematics, RobotDescription};
 use armsight::scenario::{JointSchedule, Scenario};
-use armsight::sim::SimClock;
 use armsight::sim::capture::{CameraRig, CpuFrame};
 use armsight::sim::record::RunRecord;
 use armsight::vision::segment::marker_palette;
@@ -27,10 +26,9 @@ fn render(
     let steps = scenario.steps_for(seconds);
     let mut app = rendering_app(robot.clone(), scenario);
     let mut pairs = Vec::new();
-    while app.world().resource::<SimClock>().step < steps {
-        step(&mut app);
-        pairs.extend(take_current_frames(&mut app));
-    }
+    run_steps(&mut app, steps, |app, _| {
+        pairs.extend(take_current_frames(app))
+    });
     pairs.extend(drain_frames(&mut app, 100));
     let record = app.world().resource::<RunRecord>().clone();
     let rig = app.world().resource::<CameraRig>().clone();

@@ -1,11 +1,10 @@
 //! End to end on real renders: physics, two cameras, segmentation and joint estimation from the
 //! images alone, checked against physics truth.
 
-use armsight::headless::{drain_frames, rendering_app, step, take_current_frames};
+use armsight::headless::{drain_frames, rendering_app, run_steps};
 use armsight::report::estimate_errors;
 use armsight::robot::RobotDescription;
 use armsight::scenario::Scenario;
-use armsight::sim::SimClock;
 use armsight::sim::perception::estimator_config;
 use armsight::sim::record::RunRecord;
 use armsight::sim::{ActiveScenario, RobotModel};
@@ -19,10 +18,7 @@ fn joints_1_3_4_are_estimated_from_the_images() {
     scenario.capture_hz = 10.0;
     let steps = scenario.steps_for(8.0);
     let mut app = rendering_app(robot.clone(), scenario);
-    while app.world().resource::<SimClock>().step < steps {
-        step(&mut app);
-        take_current_frames(&mut app);
-    }
+    run_steps(&mut app, steps, |_, _| {});
     drain_frames(&mut app, 100);
     let estimated = estimator_config(
         app.world().resource::<RobotModel>(),

@@ -43,7 +43,7 @@ fn simulate(name: &str, seconds: f64) -> Stats {
     let mut worst_marker_m: f64 = 0.0;
     let mut outside_limits = 0;
     for step in 1..=total {
-        run_steps(&mut app, step, |_| {});
+        run_steps(&mut app, step, |_, _| {});
         let rows = joint_rows(&mut app);
         assert_eq!(rows.len(), n);
         let truth: Vec<f64> = rows.iter().map(|r| r.2.angle).collect();

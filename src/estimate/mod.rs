@@ -133,11 +133,6 @@ impl JointEstimator {
         }
     }
 
-    /// The current estimate (the start for the next frame).
-    pub fn current(&self) -> &[f64] {
-        &self.previous
-    }
-
     /// Where each marker's sphere appears in each camera at `q`: per camera, per marker.
     fn predict(&self, q: &[f64]) -> Vec<Vec<Option<SphereImage>>> {
         let centres = self.kinematics.marker_centres(q);
@@ -159,7 +154,7 @@ impl JointEstimator {
         // The start and the prior: the last two estimates extrapolated at a constant rate (the
         // frames come at a fixed rate), which carries a joint through moments the images cannot
         // see it, rather than freezing it there.
-        let previous: Vec<f64> = match &self.before {
+        let start: Vec<f64> = match &self.before {
             Some(before) => self
                 .previous
                 .iter()
@@ -169,8 +164,8 @@ impl JointEstimator {
                 .collect(),
             None => self.previous.clone(),
         };
-        let predicted = self.predict(&previous);
-        // Detections, judged against the previous estimate's predicted areas.
+        let predicted = self.predict(&start);
+        // Detections, judged against the areas predicted at that start.
         let detections: Vec<Vec<MarkerDetection>> = blobs
             .iter()
             .zip(&predicted)
@@ -204,7 +199,7 @@ impl JointEstimator {
             })
             .collect();
 
-        let (q, sigma, residual_px) = self.fit(&observations, &previous);
+        let (q, sigma, residual_px) = self.fit(&observations, &start);
         self.before = Some(std::mem::replace(&mut self.previous, q.clone()));
         let triangulated = self.triangulate(&detections, &q);
         JointEstimate {
@@ -348,16 +343,6 @@ impl JointEstimator {
                 (rays.len() >= 2).then(|| triangulate(&rays)).flatten()
             })
             .collect()
-    }
-
-    /// World positions of the markers at `q` (for the end effector and reports).
-    pub fn marker_centres(&self, q: &[f64]) -> Vec<Point3<f64>> {
-        self.kinematics.marker_centres(q)
-    }
-
-    /// The end effector at `q`.
-    pub fn end_effector(&self, q: &[f64]) -> Point3<f64> {
-        self.kinematics.end_effector(q)
     }
 }
 
