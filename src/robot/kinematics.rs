@@ -216,42 +216,22 @@ impl Kinematics {
         debug_assert_eq!(q.len(), n);
         debug_assert_eq!(columns.len(), n);
         let ancestors = self.ancestors[point.link];
-        // Walk only the joints on the point's path, in order, with rotation matrices.
-        let mut rotation: [Matrix3<f64>; MAX_JOINTS + 1] = [Matrix3::identity(); MAX_JOINTS + 1];
-        let mut position = [Vector3::zeros(); MAX_JOINTS + 1];
-        // Slot `link_slot[l]` of each link on the path; the root is slot 0.
-        let mut slot_of_link = [usize::MAX; MAX_JOINTS + 1];
+        // The joints between the point's link and the root form a chain, in joint order (each
+        // one's parent is the previous one's child), so one running frame walks it.
+        let mut rotation = Matrix3::identity();
+        let mut position = self.root_origin;
         let mut origins = [Vector3::zeros(); MAX_JOINTS];
         let mut axes = [Vector3::zeros(); MAX_JOINTS];
-        position[0] = self.root_origin;
-        let root_slot_link = self.root;
-        let mut slots = 1;
-        let slot_index = |slot_of_link: &[usize], link: usize| -> usize {
-            if link == root_slot_link {
-                0
-            } else {
-                slot_of_link[link]
-            }
-        };
         for (i, j) in self.joints.iter().enumerate() {
             if ancestors & (1 << i) == 0 {
                 continue;
             }
-            let ps = slot_index(&slot_of_link, j.parent);
-            let r_parent = rotation[ps];
-            let origin = position[ps] + r_parent * j.origin;
-            let axis = r_parent * j.axis;
-            rotation[slots] = r_parent * axis_angle_matrix(&j.axis, q[i]);
-            position[slots] = origin;
-            if j.child < slot_of_link.len() {
-                slot_of_link[j.child] = slots;
-            }
-            origins[i] = origin;
-            axes[i] = axis;
-            slots += 1;
+            position += rotation * j.origin;
+            origins[i] = position;
+            axes[i] = rotation * j.axis;
+            rotation *= axis_angle_matrix(&j.axis, q[i]);
         }
-        let ls = slot_index(&slot_of_link, point.link);
-        let p = position[ls] + rotation[ls] * point.offset;
+        let p = position + rotation * point.offset;
         for (i, column) in columns.iter_mut().enumerate() {
             *column = if ancestors & (1 << i) != 0 {
                 axes[i].cross(&(p - origins[i]))
