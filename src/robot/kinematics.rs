@@ -355,8 +355,7 @@ impl Kinematics {
         columns: &mut [Vector3<f64>],
     ) -> (f64, usize) {
         let ee = self.end_effector;
-        let mut p = self.point_and_jacobian(q, ee, columns);
-        let mut error = target - p;
+        let mut error = target - self.point_and_jacobian(q, ee, columns);
         let mut residual = error.norm();
         let mut mu = 1e-3;
         let mut trial = [0.0; MAX_JOINTS];
@@ -387,13 +386,12 @@ impl Kinematics {
                 // Pinned by the limits or at a stationary point: no further progress from here.
                 return (residual, iteration + 1);
             }
-            let p_trial = self.point_and_jacobian(&trial[..n], ee, &mut trial_columns[..n]);
-            let error_trial = target - p_trial;
+            let error_trial =
+                target - self.point_and_jacobian(&trial[..n], ee, &mut trial_columns[..n]);
             let residual_trial = error_trial.norm();
             if residual_trial < residual {
                 q.copy_from_slice(&trial[..n]);
                 columns.copy_from_slice(&trial_columns[..n]);
-                p = p_trial;
                 error = error_trial;
                 let gain = residual - residual_trial;
                 residual = residual_trial;
@@ -408,7 +406,6 @@ impl Kinematics {
                 }
             }
         }
-        let _ = p;
         (residual, options.max_iterations)
     }
 
