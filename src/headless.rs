@@ -334,15 +334,8 @@ pub fn run(options: &RunOptions) -> Result<Summary, RunError> {
         physics_tracking: report::command_tracking(&robot, &record.rows, report::SETTLE_S),
         joints: report::estimate_errors(&estimated, &record.rows),
         detections: report::detection_counts(&robot, &camera_names, &record.rows),
-        estimated_frames: record.rows.iter().filter(|r| r.estimate.is_some()).count() as u64,
-        mean_residual_px: {
-            let fits: Vec<f64> = record
-                .rows
-                .iter()
-                .filter_map(|r| r.estimate.as_ref().map(|e| e.residual_px))
-                .collect();
-            fits.iter().sum::<f64>() / fits.len().max(1) as f64
-        },
+        estimated_frames: report::estimated_frames(&record.rows),
+        mean_residual_px: report::mean_residual_px(&record.rows),
     };
     report::write_timeseries(
         &options.out.join("timeseries.csv"),

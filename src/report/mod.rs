@@ -138,6 +138,20 @@ pub fn estimate_errors(estimated: &[bool], rows: &[RecordRow]) -> BTreeMap<Strin
         .collect()
 }
 
+/// Rows that have a vision estimate.
+pub fn estimated_frames(rows: &[RecordRow]) -> u64 {
+    rows.iter().filter(|r| r.estimate.is_some()).count() as u64
+}
+
+/// Mean of the fits' RMS image residuals (px); 0 without estimates.
+pub fn mean_residual_px(rows: &[RecordRow]) -> f64 {
+    let fits: Vec<f64> = rows
+        .iter()
+        .filter_map(|r| r.estimate.as_ref().map(|e| e.residual_px))
+        .collect();
+    fits.iter().sum::<f64>() / fits.len().max(1) as f64
+}
+
 /// Detection failures per camera and marker.
 pub fn detection_counts(
     robot: &RobotDescription,
