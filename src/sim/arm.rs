@@ -4,7 +4,7 @@
 use bevy::prelude::*;
 use bevy_rapier3d::prelude::*;
 
-use super::frame::{robot_to_bevy_point, robot_to_bevy_transform};
+use super::frame::robot_to_bevy_transform;
 use super::{ActiveScenario, RobotModel};
 
 /// A link's rigid body; `index` is its place in the robot description's links.
@@ -138,11 +138,10 @@ pub fn spawn_arm(mut commands: Commands, model: Res<RobotModel>, scenario: Res<A
     }
 
     if let Some(target) = &scenario.scenario.target {
-        let p = model.kinematics.reference_origin() + nalgebra::Vector3::from(target.position(0.0));
         commands.spawn((
             Name::new("target"),
             TargetSphere,
-            Transform::from_translation(robot_to_bevy_point(&nalgebra::Point3::from(p))),
+            Transform::from_translation(super::drive::target_translation(&model, target, 0.0)),
         ));
     }
 }

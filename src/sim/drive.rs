@@ -6,6 +6,7 @@ use super::arm::{JointCommand, RobotJoint, TargetSphere};
 use super::frame::robot_to_bevy_point;
 use super::{ActiveScenario, RobotModel, SimClock};
 use crate::PipelineStage;
+use crate::scenario::TargetMotion;
 
 /// Adds the Drive stage's systems.
 pub struct DrivePlugin;
@@ -57,9 +58,15 @@ pub fn move_target(
     let Some(motion) = &scenario.scenario.target else {
         return;
     };
-    let p = model.kinematics.reference_origin()
-        + nalgebra::Vector3::from(motion.position(clock.time()));
+    let translation = target_translation(&model, motion, clock.time());
     for mut transform in &mut target {
-        transform.translation = robot_to_bevy_point(&nalgebra::Point3::from(p));
+        transform.translation = translation;
     }
+}
+
+/// Where the target is at time `t`, as a Bevy translation (its path is given in the frame of the
+/// first joint).
+pub fn target_translation(model: &RobotModel, motion: &TargetMotion, t: f64) -> Vec3 {
+    let p = model.kinematics.reference_origin() + nalgebra::Vector3::from(motion.position(t));
+    robot_to_bevy_point(&nalgebra::Point3::from(p))
 }
