@@ -47,6 +47,20 @@ fn kinematics(c: &mut Criterion) {
             assert_eq!(converged, goals.len());
         })
     });
+    // The bar: converged to 1e-6 m (the default above is 1e-9 m).
+    let options_1e6 = IkOptions {
+        tolerance: 1e-6,
+        ..IkOptions::default()
+    };
+    group.bench_function("1000_random_reachable_cold_start_tol_1e-6", |b| {
+        b.iter(|| {
+            let mut converged = 0;
+            for g in &goals {
+                converged += k.solve_ik(black_box(g), &[0.0; 4], &options_1e6).converged as usize;
+            }
+            assert_eq!(converged, goals.len());
+        })
+    });
     group.finish();
 }
 

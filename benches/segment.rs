@@ -2,7 +2,7 @@
 //! orange target) in one pass, one thread.
 
 use armsight::robot::RobotDescription;
-use armsight::sim::visuals::TARGET_COLOUR;
+use armsight::scenario::TARGET_COLOUR;
 use armsight::vision::segment::marker_palette;
 use armsight::vision::{PaletteColour, SegmentOptions, Segmenter};
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};

@@ -64,6 +64,11 @@ pub enum RunError {
     /// A report file could not be written.
     #[error(transparent)]
     Report(#[from] ReportError),
+    /// A scenario that closes its loop through the cameras was asked to run without them.
+    #[error(
+        "scenario {0} steers the arm from what the cameras see, so it cannot run with --no-capture"
+    )]
+    NeedsCapture(String),
     /// A camera frame could not be written.
     #[error("{file}: cannot write the frame: {message}")]
     Frame {
@@ -245,6 +250,9 @@ pub fn run(options: &RunOptions) -> Result<Summary, RunError> {
         dir: options.out.clone(),
         source,
     })?;
+    if scenario.is_controlled() && !options.capture {
+        return Err(RunError::NeedsCapture(scenario.name.clone()));
+    }
     let steps = scenario.steps_for(duration);
     let physics_hz = scenario.physics_hz;
     let name = scenario.name.clone();
@@ -317,6 +325,15 @@ pub fn run(options: &RunOptions) -> Result<Summary, RunError> {
     )
     .estimated;
     let record = app.world().resource::<RunRecord>();
+    let active = app.world().resource::<ActiveScenario>();
+    let frozen: Vec<bool> = match &active.scenario.joints {
+        crate::scenario::JointMotion::Follow { frozen } => robot
+            .joints
+            .iter()
+            .map(|j| frozen.contains(&j.name))
+            .collect(),
+        _ => vec![false; robot.joints.len()],
+    };
     let sim_s = clock.time();
     let summary = Summary {
         scenario: name,
@@ -336,7 +353,13 @@ pub fn run(options: &RunOptions) -> Result<Summary, RunError> {
         detections: report::detection_counts(&robot, &camera_names, &record.rows),
         estimated_frames: report::estimated_frames(&record.rows),
         mean_residual_px: report::mean_residual_px(&record.rows),
+        tracking: report::tracking(&robot, &frozen, &record.rows, report::TRACKING_SETTLE_S),
+        fk_check: report::fk_check(&robot, &active.schedule, &record.rows),
     };
+    if let Some(fk) = &summary.fk_check {
+        report::write_fk_table(&options.out.join("fk_table.csv"), &robot, fk)?;
+    }
+    report::write_tracking_plot(&options.out.join("plots"), &robot, &record.rows)?;
     report::write_timeseries(
         &options.out.join("timeseries.csv"),
         &robot,

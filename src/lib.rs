@@ -4,6 +4,7 @@
 //! ordered ECS stages on a fixed timestep in sim time ([`PipelineStage`]); the maths behind each
 //! stage lives in Bevy-free modules ([`robot`], [`scenario`]) so it can be tested and reused alone.
 
+pub mod control;
 pub mod data_file;
 pub mod estimate;
 pub mod robot;

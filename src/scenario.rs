@@ -11,6 +11,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::data_file::{DataFileError, invalid, parse_ron, read_text};
 use crate::robot::RobotDescription;
+use crate::robot::description::Rgb;
 
 /// The scenarios shipped with the project: (name, RON text).
 pub const BUILT_IN: &[(&str, &str)] = &[
@@ -21,6 +22,14 @@ pub const BUILT_IN: &[(&str, &str)] = &[
     (
         "ik-follow",
         include_str!("../assets/scenarios/ik-follow.ron"),
+    ),
+    (
+        "ik-follow-all4",
+        include_str!("../assets/scenarios/ik-follow-all4.ron"),
+    ),
+    (
+        "ik-follow-box",
+        include_str!("../assets/scenarios/ik-follow-box.ron"),
     ),
 ];
 
@@ -162,10 +171,25 @@ pub struct TargetMotion {
     pub distractor_box: bool,
 }
 
+/// The target's colour (orange), linear RGB.
+pub const TARGET_COLOUR: Rgb = Rgb(1.0, 0.5, 0.0);
+/// Where the distractor box sits relative to the sphere (m, frame of the first joint): beside it in
+/// both cameras' views, never in front of it.
+pub const DISTRACTOR_OFFSET: [f64; 3] = [1.0, 1.0, 0.0];
+/// Edge length of the distractor box (m): its face has about the area of the sphere's disc, so only
+/// its shape tells it apart.
+pub const DISTRACTOR_SIDE: f64 = 0.45;
+
 impl TargetMotion {
     /// Position at time `t`, in the frame of the first joint.
     pub fn position(&self, t: f64) -> [f64; 3] {
         [self.x.value(t), self.y.value(t), self.z.value(t)]
+    }
+
+    /// The distractor box's centre at time `t`, in the frame of the first joint.
+    pub fn distractor_position(&self, t: f64) -> [f64; 3] {
+        let p = self.position(t);
+        [0, 1, 2].map(|i| p[i] + DISTRACTOR_OFFSET[i])
     }
 }
 

@@ -11,6 +11,8 @@
 //! that the images cannot see (joint1 with the arm straight up) where they were, and starting from
 //! the previous estimate keeps the solution on the same branch, so there are no +-pi flips.
 
+pub mod target;
+
 use nalgebra::{DMatrix, DVector, Point3, Vector2};
 
 use crate::robot::{Kinematics, RobotDescription};
@@ -87,6 +89,20 @@ pub struct JointEstimate {
     pub triangulated: Vec<Option<Point3<f64>>>,
     /// Marker observations the fit used (whole and partial).
     pub used: usize,
+}
+
+/// The end effector as the images show it: the end-effector marker's triangulated centre, moved by
+/// the marker's offset from the end effector at the estimated pose. `None` when that marker was not
+/// seen whole by both cameras or the robot has no such marker.
+pub fn end_effector_from_images(
+    kinematics: &Kinematics,
+    estimate: &JointEstimate,
+) -> Option<Point3<f64>> {
+    let marker = kinematics.end_effector_marker()?;
+    let seen = (*estimate.triangulated.get(marker)?)?;
+    let offset =
+        kinematics.end_effector(&estimate.q) - kinematics.marker_centres(&estimate.q)[marker];
+    Some(seen + offset)
 }
 
 /// Which joints to estimate, and the value of the others.

@@ -32,6 +32,29 @@ pub struct JointSeries<'a> {
     pub estimate: &'a [f64],
 }
 
+/// One line of a panel: a label for the legend, values (one per time; NaN leaves a gap), colour
+/// and width.
+pub struct Line<'a> {
+    /// Legend text.
+    pub label: &'a str,
+    /// One value per sample time.
+    pub values: &'a [f64],
+    /// Stroke colour.
+    pub colour: RGBColor,
+    /// Stroke width (px).
+    pub width: u32,
+}
+
+/// One panel of a plot: its y-axis label and its lines, sharing the time axis.
+pub struct Panel<'a> {
+    /// Y-axis label, with units.
+    pub y_desc: &'a str,
+    /// The lines.
+    pub lines: Vec<Line<'a>>,
+    /// Whether the y range is symmetric about zero (error panels).
+    pub symmetric: bool,
+}
+
 fn plot_error(path: &Path, e: impl std::fmt::Display) -> ReportError {
     ReportError::Io {
         file: path.to_path_buf(),
@@ -51,11 +74,17 @@ fn line<'a, 'b: 'a>(
     style: ShapeStyle,
     label: &str,
 ) -> Result<(), ReportError> {
+    // One path per run of finite values, so that missing samples leave gaps.
+    let mut runs: Vec<Vec<(f64, f64)>> = vec![Vec::new()];
+    for (&t, &v) in time.iter().zip(values) {
+        if v.is_finite() {
+            runs.last_mut().expect("never empty").push((t, v));
+        } else if !runs.last().expect("never empty").is_empty() {
+            runs.push(Vec::new());
+        }
+    }
     chart
-        .draw_series(LineSeries::new(
-            time.iter().copied().zip(values.iter().copied()),
-            style,
-        ))
+        .draw_series(runs.into_iter().map(|run| PathElement::new(run, style)))
         .map_err(|e| plot_error(path, e))?
         .label(label)
         .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], style));
@@ -75,84 +104,98 @@ fn legend<'a, 'b: 'a>(path: &Path, chart: &mut Chart<'a, 'b>) -> Result<(), Repo
 
 /// Writes a two-panel PNG: estimate and truth against time, and the error against time.
 pub fn plot_joint(path: &Path, series: &JointSeries) -> Result<(), ReportError> {
-    register_font();
-    let err = |e| plot_error(path, e);
-    let root = BitMapBackend::new(path, (1100, 700)).into_drawing_area();
-    root.fill(&WHITE).map_err(err)?;
-    let (top, bottom) = root.split_vertically(440);
-    let t0 = series.time.first().copied().unwrap_or(0.0);
-    let t1 = series.time.last().copied().unwrap_or(1.0).max(t0 + 1e-6);
-    let (lo, hi) = series
-        .truth
-        .iter()
-        .chain(series.estimate)
-        .fold((f64::MAX, f64::MIN), |(lo, hi), &v| (lo.min(v), hi.max(v)));
-    let pad = ((hi - lo) * 0.05).max(0.05);
-    let mut chart = ChartBuilder::on(&top)
-        .caption(
-            format!("{}: estimate from the images vs physics truth", series.name),
-            ("sans-serif", 22),
-        )
-        .margin(12)
-        .x_label_area_size(36)
-        .y_label_area_size(64)
-        .build_cartesian_2d(t0..t1, (lo - pad)..(hi + pad))
-        .map_err(err)?;
-    chart
-        .configure_mesh()
-        .x_desc("sim time (s)")
-        .y_desc("angle (rad)")
-        .draw()
-        .map_err(err)?;
-    let truth_style = ShapeStyle::from(&BLACK).stroke_width(2);
-    line(
-        path,
-        &mut chart,
-        series.time,
-        series.truth,
-        truth_style,
-        "truth (physics)",
-    )?;
-    let estimate_style = ShapeStyle::from(&RGBColor(220, 60, 30)).stroke_width(1);
-    line(
-        path,
-        &mut chart,
-        series.time,
-        series.estimate,
-        estimate_style,
-        "estimate (vision)",
-    )?;
-    legend(path, &mut chart)?;
-
     let errors: Vec<f64> = series
         .estimate
         .iter()
         .zip(series.truth)
         .map(|(e, t)| e - t)
         .collect();
-    let bound = errors.iter().fold(0.01f64, |m, e| m.max(e.abs())) * 1.1;
-    let mut chart = ChartBuilder::on(&bottom)
-        .margin(12)
-        .x_label_area_size(36)
-        .y_label_area_size(64)
-        .build_cartesian_2d(t0..t1, -bound..bound)
-        .map_err(err)?;
-    chart
-        .configure_mesh()
-        .x_desc("sim time (s)")
-        .y_desc("error (rad)")
-        .draw()
-        .map_err(err)?;
-    let error_style = ShapeStyle::from(&RGBColor(30, 90, 200)).stroke_width(1);
-    line(
+    plot_panels(
         path,
-        &mut chart,
+        &format!("{}: estimate from the images vs physics truth", series.name),
         series.time,
-        &errors,
-        error_style,
-        "estimate - truth",
-    )?;
-    legend(path, &mut chart)?;
+        &[
+            Panel {
+                y_desc: "angle (rad)",
+                lines: vec![
+                    Line {
+                        label: "truth (physics)",
+                        values: series.truth,
+                        colour: BLACK,
+                        width: 2,
+                    },
+                    Line {
+                        label: "estimate (vision)",
+                        values: series.estimate,
+                        colour: RGBColor(220, 60, 30),
+                        width: 1,
+                    },
+                ],
+                symmetric: false,
+            },
+            Panel {
+                y_desc: "error (rad)",
+                lines: vec![Line {
+                    label: "estimate - truth",
+                    values: &errors,
+                    colour: RGBColor(30, 90, 200),
+                    width: 1,
+                }],
+                symmetric: true,
+            },
+        ],
+    )
+}
+
+/// Writes a PNG of panels stacked over one time axis, each with labelled axes and a legend.
+pub fn plot_panels(
+    path: &Path,
+    title: &str,
+    time: &[f64],
+    panels: &[Panel],
+) -> Result<(), ReportError> {
+    register_font();
+    let err = |e| plot_error(path, e);
+    let height = 120 + 290 * panels.len() as u32;
+    let root = BitMapBackend::new(path, (1100, height)).into_drawing_area();
+    root.fill(&WHITE).map_err(err)?;
+    let root = root.titled(title, ("sans-serif", 22)).map_err(err)?;
+    let areas = root.split_evenly((panels.len().max(1), 1));
+    let t0 = time.first().copied().unwrap_or(0.0);
+    let t1 = time.last().copied().unwrap_or(1.0).max(t0 + 1e-6);
+    for (area, panel) in areas.iter().zip(panels) {
+        let finite = panel
+            .lines
+            .iter()
+            .flat_map(|l| l.values.iter().copied())
+            .filter(|v| v.is_finite());
+        let (lo, hi) = finite.fold((f64::MAX, f64::MIN), |(lo, hi), v| (lo.min(v), hi.max(v)));
+        let (lo, hi) = if lo > hi { (-1.0, 1.0) } else { (lo, hi) };
+        let (lo, hi) = if panel.symmetric {
+            let bound = lo.abs().max(hi.abs()).max(0.01) * 1.1;
+            (-bound, bound)
+        } else {
+            let pad = ((hi - lo) * 0.05).max(0.05);
+            (lo - pad, hi + pad)
+        };
+        let mut chart = ChartBuilder::on(area)
+            .margin(12)
+            .x_label_area_size(36)
+            .y_label_area_size(64)
+            .build_cartesian_2d(t0..t1, lo..hi)
+            .map_err(err)?;
+        chart
+            .configure_mesh()
+            .x_desc("sim time (s)")
+            .y_desc(panel.y_desc)
+            .draw()
+            .map_err(err)?;
+        for l in &panel.lines {
+            let style = ShapeStyle::from(&l.colour).stroke_width(l.width);
+            line(path, &mut chart, time, l.values, style, l.label)?;
+        }
+        legend(path, &mut chart)?;
+    }
     root.present().map_err(err)?;
     Ok(())
 }

@@ -131,6 +131,21 @@ impl Kinematics {
         self.end_effector
     }
 
+    /// The marker that stands for the end effector: the one on the end effector's link nearest to
+    /// it, if any.
+    pub fn end_effector_marker(&self) -> Option<usize> {
+        self.markers
+            .iter()
+            .enumerate()
+            .filter(|(_, m)| m.link == self.end_effector.link)
+            .min_by(|(_, a), (_, b)| {
+                let da = (a.offset - self.end_effector.offset).norm();
+                let db = (b.offset - self.end_effector.offset).norm();
+                da.total_cmp(&db)
+            })
+            .map(|(i, _)| i)
+    }
+
     /// World position of the first joint: the origin of the frame that SPEC's `K(q)` and the target
     /// trajectory are written in (the first joint is mounted on the fixed root, so this is constant).
     pub fn reference_origin(&self) -> Vector3<f64> {
@@ -218,26 +233,35 @@ impl Kinematics {
         let ancestors = self.ancestors[point.link];
         // The joints between the point's link and the root form a chain, in joint order (each
         // one's parent is the previous one's child), so one running frame walks it.
+        // The axes go straight into the columns; the origins into a small buffer on the stack (on
+        // the heap only for long chains), since zeroing a buffer sized for MAX_JOINTS cost more
+        // than the rest of this function.
+        const INLINE: usize = 8;
+        let mut inline = [Vector3::zeros(); INLINE];
+        let mut heap;
+        let origins: &mut [Vector3<f64>] = if n <= INLINE {
+            &mut inline[..n]
+        } else {
+            heap = vec![Vector3::zeros(); n];
+            &mut heap
+        };
         let mut rotation = Matrix3::identity();
         let mut position = self.root_origin;
-        let mut origins = [Vector3::zeros(); MAX_JOINTS];
-        let mut axes = [Vector3::zeros(); MAX_JOINTS];
-        for (i, j) in self.joints.iter().enumerate() {
+        for (i, (j, column)) in self.joints.iter().zip(columns.iter_mut()).enumerate() {
             if ancestors & (1 << i) == 0 {
+                *column = Vector3::zeros();
                 continue;
             }
             position += rotation * j.origin;
             origins[i] = position;
-            axes[i] = rotation * j.axis;
+            *column = rotation * j.axis;
             rotation *= axis_angle_matrix(&j.axis, q[i]);
         }
         let p = position + rotation * point.offset;
         for (i, column) in columns.iter_mut().enumerate() {
-            *column = if ancestors & (1 << i) != 0 {
-                axes[i].cross(&(p - origins[i]))
-            } else {
-                Vector3::zeros()
-            };
+            if ancestors & (1 << i) != 0 {
+                *column = column.cross(&(p - origins[i]));
+            }
         }
         Point3::from(p)
     }
@@ -312,8 +336,10 @@ impl Kinematics {
             .zip(&self.joints)
             .map(|(&a, j)| clamp_finite(a, j.limits))
             .collect();
+        let mut columns = vec![Vector3::zeros(); n];
         let mut best = IkSolution {
-            residual: (target - self.end_effector(&start0)).norm(),
+            residual: (target - self.point_and_jacobian(&start0, self.end_effector, &mut columns))
+                .norm(),
             q: start0.clone(),
             converged: false,
             iterations: 0,
@@ -321,7 +347,7 @@ impl Kinematics {
         if !target.coords.iter().all(|c| c.is_finite()) {
             return best;
         }
-        let mut columns = vec![Vector3::zeros(); n];
+        let mut scratch = (vec![0.0; n], vec![Vector3::zeros(); n]);
         let mut iterations = 0;
         for attempt in 0..=options.restarts {
             let mut q = if attempt == 0 {
@@ -329,7 +355,8 @@ impl Kinematics {
             } else {
                 self.spread_start(attempt, &start0, &free)
             };
-            let (residual, used) = self.refine(target, &mut q, &free, options, &mut columns);
+            let (residual, used) =
+                self.refine(target, &mut q, &free, options, &mut columns, &mut scratch);
             iterations += used;
             if residual < best.residual {
                 best.q = q;
@@ -353,13 +380,12 @@ impl Kinematics {
         free: &[bool],
         options: &IkOptions,
         columns: &mut [Vector3<f64>],
+        (trial, trial_columns): &mut (Vec<f64>, Vec<Vector3<f64>>),
     ) -> (f64, usize) {
         let ee = self.end_effector;
         let mut error = target - self.point_and_jacobian(q, ee, columns);
         let mut residual = error.norm();
         let mut mu = 1e-3;
-        let mut trial = [0.0; MAX_JOINTS];
-        let mut trial_columns = [Vector3::zeros(); MAX_JOINTS];
         let n = q.len();
         for iteration in 0..options.max_iterations {
             if residual <= options.tolerance {
@@ -386,12 +412,11 @@ impl Kinematics {
                 // Pinned by the limits or at a stationary point: no further progress from here.
                 return (residual, iteration + 1);
             }
-            let error_trial =
-                target - self.point_and_jacobian(&trial[..n], ee, &mut trial_columns[..n]);
+            let error_trial = target - self.point_and_jacobian(trial, ee, trial_columns);
             let residual_trial = error_trial.norm();
             if residual_trial < residual {
-                q.copy_from_slice(&trial[..n]);
-                columns.copy_from_slice(&trial_columns[..n]);
+                q.copy_from_slice(trial);
+                columns.copy_from_slice(trial_columns);
                 error = error_trial;
                 let gain = residual - residual_trial;
                 residual = residual_trial;

@@ -50,6 +50,10 @@ pub struct Marker {
 #[derive(Component, Clone, Copy, Debug, Default)]
 pub struct TargetSphere;
 
+/// The orange box beside the target (the 2020 edition's distractor), when the scenario asks.
+#[derive(Component, Clone, Copy, Debug, Default)]
+pub struct DistractorBox;
+
 /// Spawns the arm and the target at startup.
 pub struct ArmPlugin;
 
@@ -143,5 +147,12 @@ pub fn spawn_arm(mut commands: Commands, model: Res<RobotModel>, scenario: Res<A
             TargetSphere,
             Transform::from_translation(super::drive::target_translation(&model, target, 0.0)),
         ));
+        if target.distractor_box {
+            commands.spawn((
+                Name::new("distractor box"),
+                DistractorBox,
+                super::drive::distractor_transform(&model, target, 0.0),
+            ));
+        }
     }
 }

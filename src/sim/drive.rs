@@ -2,8 +2,8 @@
 
 use bevy::prelude::*;
 
-use super::arm::{JointCommand, RobotJoint, TargetSphere};
-use super::frame::robot_to_bevy_point;
+use super::arm::{DistractorBox, JointCommand, RobotJoint, TargetSphere};
+use super::frame::{robot_to_bevy_point, robot_to_bevy_transform};
 use super::{ActiveScenario, RobotModel, SimClock};
 use crate::PipelineStage;
 use crate::scenario::TargetMotion;
@@ -48,12 +48,13 @@ pub fn command_joints(
     }
 }
 
-/// Puts the target where the scenario says it is at this time.
+/// Puts the target (and its distractor box, if any) where the scenario says it is at this time.
 pub fn move_target(
     clock: Res<SimClock>,
     scenario: Res<ActiveScenario>,
     model: Res<RobotModel>,
-    mut target: Query<&mut Transform, With<TargetSphere>>,
+    mut target: Query<&mut Transform, (With<TargetSphere>, Without<DistractorBox>)>,
+    mut distractor: Query<&mut Transform, (With<DistractorBox>, Without<TargetSphere>)>,
 ) {
     let Some(motion) = &scenario.scenario.target else {
         return;
@@ -62,11 +63,35 @@ pub fn move_target(
     for mut transform in &mut target {
         transform.translation = translation;
     }
+    for mut transform in &mut distractor {
+        *transform = distractor_transform(&model, motion, clock.time());
+    }
 }
 
-/// Where the target is at time `t`, as a Bevy translation (its path is given in the frame of the
-/// first joint).
-pub fn target_translation(model: &RobotModel, motion: &TargetMotion, t: f64) -> Vec3 {
-    let p = model.kinematics.reference_origin() + nalgebra::Vector3::from(motion.position(t));
+/// A point given in the frame of the first joint (where the target's path is given), as a Bevy
+/// translation.
+fn reference_point_translation(model: &RobotModel, p: [f64; 3]) -> Vec3 {
+    let p = model.kinematics.reference_origin() + nalgebra::Vector3::from(p);
     robot_to_bevy_point(&nalgebra::Point3::from(p))
+}
+
+/// Where the target is at time `t`, as a Bevy translation.
+pub fn target_translation(model: &RobotModel, motion: &TargetMotion, t: f64) -> Vec3 {
+    reference_point_translation(model, motion.position(t))
+}
+
+/// The distractor box's pose at time `t`: beside the target, turned a little about the vertical so
+/// that each camera sees two of its faces.
+pub fn distractor_transform(model: &RobotModel, motion: &TargetMotion, t: f64) -> Transform {
+    let yaw = nalgebra::UnitQuaternion::from_axis_angle(&nalgebra::Vector3::z_axis(), 0.3);
+    let rotation = robot_to_bevy_transform(&nalgebra::Isometry3::from_parts(
+        nalgebra::Translation3::identity(),
+        yaw,
+    ))
+    .rotation;
+    Transform::from_translation(reference_point_translation(
+        model,
+        motion.distractor_position(t),
+    ))
+    .with_rotation(rotation)
 }

@@ -2,6 +2,7 @@
 
 pub mod arm;
 pub mod capture;
+pub mod control;
 pub mod drive;
 pub mod frame;
 pub mod light;
@@ -97,6 +98,7 @@ impl Plugin for SimulationPlugin {
                 arm::ArmPlugin,
                 drive::DrivePlugin,
                 physics::PhysicsPlugin { timestep: dt },
+                control::ControlPlugin,
                 record::RecordPlugin,
             ));
     }

@@ -8,9 +8,11 @@ use super::capture::{CameraRig, CurrentFrames};
 use super::record::RunRecord;
 use super::{ActiveScenario, RobotModel};
 use crate::PipelineStage;
+use crate::estimate::target::{TargetLocator, TargetObservation};
 use crate::estimate::{EstimatorConfig, JointEstimate, JointEstimator};
+use crate::scenario::TARGET_COLOUR;
 use crate::vision::segment::marker_palette;
-use crate::vision::{Blob, SegmentOptions, Segmenter};
+use crate::vision::{Blob, PaletteColour, Region, SegmentOptions, Segmenter};
 
 /// Weight of the estimator's pull towards its previous estimate (px^2 per rad^2).
 pub const PRIOR_WEIGHT: f64 = 1.0;
@@ -22,13 +24,26 @@ pub struct Perception {
     pub segmenter: Segmenter,
     /// Fits joint angles to the blobs.
     pub estimator: JointEstimator,
+    /// Finds the target sphere, when the scenario has one: its palette index and the locator.
+    pub target: Option<(usize, TargetLocator)>,
 }
 
-/// The blobs of the frame pairs segmented this step: (sim time, per camera per marker blob).
+/// One frame pair after segmentation.
+#[derive(Clone, Debug)]
+pub struct SegmentedPair {
+    /// Sim time of the frames.
+    pub time: f64,
+    /// Per camera, one blob per palette colour (markers, then the target's colour).
+    pub blobs: Vec<Vec<Blob>>,
+    /// Per camera, the connected regions of the target's colour (empty without a target).
+    pub target_regions: Vec<Vec<Region>>,
+}
+
+/// The frame pairs segmented this step.
 #[derive(Resource, Debug, Default)]
 pub struct SegmentedFrames {
     /// Oldest first.
-    pub pairs: Vec<(f64, Vec<Vec<Blob>>)>,
+    pub pairs: Vec<SegmentedPair>,
 }
 
 /// The newest joint estimate and the sim time of the frames it came from.
@@ -36,8 +51,12 @@ pub struct SegmentedFrames {
 pub struct LatestEstimate {
     /// (sim time, estimate), once the first frame pair has been processed.
     pub estimate: Option<(f64, JointEstimate)>,
+    /// (sim time, what vision made of the target), once a frame pair with a target was processed.
+    pub target: Option<(f64, TargetObservation)>,
     /// Frame pairs whose buffers could not be segmented (should stay 0).
     pub failed: u64,
+    /// Frame pairs estimated so far.
+    pub processed: u64,
 }
 
 /// Adds the Segment and Estimate stages. Needs the [`super::capture::CapturePlugin`].
@@ -79,20 +98,29 @@ fn setup_perception(
     scenario: Res<ActiveScenario>,
     rig: Res<CameraRig>,
 ) {
+    let mut palette = marker_palette(&model.description);
+    let target = scenario.scenario.target.as_ref().map(|motion| {
+        palette.push(PaletteColour {
+            name: "target".into(),
+            rgb: TARGET_COLOUR.to_array(),
+        });
+        (
+            palette.len() - 1,
+            TargetLocator::new(rig.calibrations.clone(), motion.radius),
+        )
+    });
     commands.insert_resource(Perception {
-        segmenter: Segmenter::new(
-            &marker_palette(&model.description),
-            SegmentOptions::default(),
-        ),
+        segmenter: Segmenter::new(&palette, SegmentOptions::default()),
         estimator: JointEstimator::new(
             &model.description,
             rig.calibrations.clone(),
             estimator_config(&model, &scenario),
         ),
+        target,
     });
 }
 
-/// The Segment stage: the marker blobs of every frame pair that arrived.
+/// The Segment stage: the blobs of every frame pair that arrived, and the target colour's regions.
 pub fn segment_frames(
     frames: Res<CurrentFrames>,
     perception: Option<Res<Perception>>,
@@ -103,13 +131,32 @@ pub fn segment_frames(
     let Some(perception) = perception else {
         return;
     };
+    let segmenter = &perception.segmenter;
     for pair in &frames.pairs {
-        let blobs: Result<Vec<Vec<Blob>>, _> = pair
-            .iter()
-            .map(|f| perception.segmenter.segment(&f.rgba, f.width, f.height))
-            .collect();
-        match blobs {
-            Ok(blobs) => segmented.pairs.push((pair[0].time, blobs)),
+        let segmented_pair: Result<SegmentedPair, _> = (|| {
+            let mut blobs = Vec::with_capacity(pair.len());
+            let mut target_regions = Vec::with_capacity(pair.len());
+            for f in pair {
+                let b = segmenter.segment(&f.rgba, f.width, f.height)?;
+                if let Some((colour, _)) = &perception.target {
+                    target_regions.push(segmenter.regions(
+                        &f.rgba,
+                        f.width,
+                        f.height,
+                        *colour,
+                        &b[*colour],
+                    )?);
+                }
+                blobs.push(b);
+            }
+            Ok::<_, crate::vision::segment::SegmentError>(SegmentedPair {
+                time: pair[0].time,
+                blobs,
+                target_regions,
+            })
+        })();
+        match segmented_pair {
+            Ok(p) => segmented.pairs.push(p),
             Err(e) => {
                 warn!("frame {}: {e}", pair[0].frame);
                 latest.failed += 1;
@@ -118,8 +165,8 @@ pub fn segment_frames(
     }
 }
 
-/// The Estimate stage: joint angles from each segmented pair, in time order; each estimate is
-/// filed with the record row of its frames' time.
+/// The Estimate stage: joint angles (and the target) from each segmented pair, in time order; each
+/// result is filed with the record row of its frames' time.
 pub fn estimate_joints(
     segmented: Res<SegmentedFrames>,
     perception: Option<ResMut<Perception>>,
@@ -129,9 +176,17 @@ pub fn estimate_joints(
     let Some(mut perception) = perception else {
         return;
     };
-    for (time, blobs) in &segmented.pairs {
-        let estimate = perception.estimator.estimate(blobs);
-        record.attach_estimate(*time, &estimate);
-        latest.estimate = Some((*time, estimate));
+    for pair in &segmented.pairs {
+        let estimate = perception.estimator.estimate(&pair.blobs);
+        let target = perception
+            .target
+            .as_mut()
+            .map(|(_, locator)| locator.locate(&pair.target_regions));
+        record.attach_estimate(pair.time, &estimate, target.as_ref());
+        latest.estimate = Some((pair.time, estimate));
+        latest.processed += 1;
+        if let Some(target) = target {
+            latest.target = Some((pair.time, target));
+        }
     }
 }

@@ -6,7 +6,9 @@ use super::arm::{JointCommand, JointState, RobotJoint, TargetSphere};
 use super::frame::bevy_to_robot_point;
 use super::{RobotModel, SimClock};
 use crate::PipelineStage;
+use crate::control::ControlStep;
 use crate::estimate::JointEstimate;
+use crate::estimate::target::TargetObservation;
 
 /// One recorded instant.
 #[derive(Clone, Debug, PartialEq)]
@@ -23,6 +25,10 @@ pub struct RecordRow {
     pub target: Option<[f64; 3]>,
     /// What vision made of the frame pair captured at this instant, once it has been processed.
     pub estimate: Option<JointEstimate>,
+    /// What vision made of the target in that frame pair, when there is a target.
+    pub target_seen: Option<TargetObservation>,
+    /// The controller's newest plan at this instant, in controlled scenarios.
+    pub control: Option<ControlStep>,
 }
 
 /// Every row recorded so far in this run.
@@ -33,15 +39,25 @@ pub struct RunRecord {
 }
 
 impl RunRecord {
-    /// Files an estimate with the row of its frames' time (frames arrive after their instant).
-    pub fn attach_estimate(&mut self, time: f64, estimate: &JointEstimate) {
-        if let Some(row) = self
-            .rows
+    /// The row of time `time`, if recorded.
+    fn row_at(&mut self, time: f64) -> Option<&mut RecordRow> {
+        self.rows
             .iter_mut()
             .rev()
             .find(|r| (r.time - time).abs() < 1e-9)
-        {
+    }
+
+    /// Files an estimate (and the target seen) with the row of its frames' time (frames arrive
+    /// after their instant).
+    pub fn attach_estimate(
+        &mut self,
+        time: f64,
+        estimate: &JointEstimate,
+        target: Option<&TargetObservation>,
+    ) {
+        if let Some(row) = self.row_at(time) {
             row.estimate = Some(estimate.clone());
+            row.target_seen = target.cloned();
         }
     }
 }
@@ -66,6 +82,7 @@ pub fn record_row(
     model: Res<RobotModel>,
     joints: Query<(&RobotJoint, &JointCommand, &JointState)>,
     target: Query<&Transform, With<TargetSphere>>,
+    control: Option<Res<super::control::Control>>,
     mut record: ResMut<RunRecord>,
 ) {
     let n = model.description.joints.len();
@@ -87,5 +104,7 @@ pub fn record_row(
         end_effector,
         target,
         estimate: None,
+        target_seen: None,
+        control: control.and_then(|c| c.last.clone()),
     });
 }

@@ -9,12 +9,10 @@ use bevy::shader::Shader;
 use bevy::shader::ShaderRef;
 
 use super::RobotModel;
-use super::arm::{LinkBody, Marker, SpawnArm, TargetSphere};
+use super::arm::{DistractorBox, LinkBody, Marker, SpawnArm, TargetSphere};
 use super::frame::{robot_to_bevy_transform, robot_to_bevy_vector};
 use crate::robot::description::Rgb;
-
-/// The target's colour: orange.
-pub const TARGET_COLOUR: Rgb = Rgb(1.0, 0.5, 0.0);
+use crate::scenario::{DISTRACTOR_SIDE, TARGET_COLOUR};
 
 /// The light on the scene: a sun and an ambient level (the ambient ramp moves the latter).
 #[derive(Resource, Clone, Copy, Debug, PartialEq)]
@@ -127,7 +125,10 @@ pub fn dress_scene(
     model: Res<RobotModel>,
     links: Query<(Entity, &LinkBody)>,
     markers: Query<(Entity, &Marker)>,
-    target: Query<Entity, With<TargetSphere>>,
+    (target, distractor): (
+        Query<Entity, With<TargetSphere>>,
+        Query<Entity, With<DistractorBox>>,
+    ),
     (scenario, light): (Res<super::ActiveScenario>, Res<SceneLight>),
     (mut meshes, mut materials): (ResMut<Assets<Mesh>>, ResMut<Assets<LambertMaterial>>),
 ) {
@@ -160,6 +161,13 @@ pub fn dress_scene(
         for entity in &target {
             commands.entity(entity).insert((
                 Mesh3d(meshes.add(Sphere::new(motion.radius as f32).mesh().uv(32, 16))),
+                MeshMaterial3d(matte(TARGET_COLOUR)),
+            ));
+        }
+        let side = DISTRACTOR_SIDE as f32;
+        for entity in &distractor {
+            commands.entity(entity).insert((
+                Mesh3d(meshes.add(Cuboid::new(side, side, side))),
                 MeshMaterial3d(matte(TARGET_COLOUR)),
             ));
         }

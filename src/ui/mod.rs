@@ -1,15 +1,20 @@
 //! The visual sim: a window with the arm, an orbit camera and a readout of the run.
 
+#[cfg(target_arch = "wasm32")]
+pub mod web;
+
 use bevy::input::mouse::{AccumulatedMouseMotion, AccumulatedMouseScroll};
 use bevy::prelude::*;
 
 use crate::robot::RobotDescription;
 use crate::scenario::Scenario;
 use crate::sim::arm::{JointCommand, JointState, RobotJoint};
-use crate::sim::capture::{CameraRig, CaptureCamera, CapturePlugin};
+use crate::sim::capture::CapturePlugin;
+#[cfg(not(target_arch = "wasm32"))]
+use crate::sim::capture::{CameraRig, CaptureCamera};
 use crate::sim::frame::{robot_to_bevy_point, robot_to_bevy_vector};
 use crate::sim::light::LightPlugin;
-use crate::sim::perception::PerceptionPlugin;
+use crate::sim::perception::{LatestEstimate, PerceptionPlugin};
 use crate::sim::visuals::SceneVisualsPlugin;
 use crate::sim::{ActiveScenario, RobotModel, SimClock, SimulationPlugin};
 use crate::vision::CameraSpec;
@@ -46,8 +51,11 @@ pub struct ViewerPlugin;
 impl Plugin for ViewerPlugin {
     fn build(&self, app: &mut App) {
         app.add_systems(Startup, spawn_viewer)
-            .add_systems(PostStartup, spawn_camera_panes)
-            .add_systems(Update, (orbit_camera, update_readout));
+            .add_systems(Update, (orbit_camera, pause_on_space));
+        // The browser build shows the readout and the camera images in the page (see `web`).
+        #[cfg(not(target_arch = "wasm32"))]
+        app.add_systems(PostStartup, spawn_camera_panes)
+            .add_systems(Update, update_readout);
     }
 }
 
@@ -78,6 +86,7 @@ impl OrbitCamera {
 }
 
 /// The text in the window's corner.
+#[cfg(not(target_arch = "wasm32"))]
 #[derive(Component)]
 struct Readout;
 
@@ -88,7 +97,17 @@ fn spawn_viewer(mut commands: Commands) {
         yaw: -0.6,
         pitch: 0.35,
     };
+    // Without the tone-mapping tables (left out of the browser build), no tone mapping.
+    #[cfg(target_arch = "wasm32")]
+    commands.spawn((
+        Camera3d::default(),
+        bevy::render::view::Tonemapping::None,
+        orbit.transform(),
+        orbit,
+    ));
+    #[cfg(not(target_arch = "wasm32"))]
     commands.spawn((Camera3d::default(), orbit.transform(), orbit));
+    #[cfg(not(target_arch = "wasm32"))]
     commands.spawn((
         Readout,
         Text::new(""),
@@ -108,6 +127,7 @@ fn spawn_viewer(mut commands: Commands) {
 }
 
 /// Both capture cameras' images, as picture-in-picture panes along the window's right edge.
+#[cfg(not(target_arch = "wasm32"))]
 fn spawn_camera_panes(mut commands: Commands, cameras: Query<&CaptureCamera>, rig: Res<CameraRig>) {
     let mut cameras: Vec<_> = cameras.iter().collect();
     cameras.sort_by_key(|c| c.index);
@@ -163,28 +183,100 @@ fn orbit_camera(
     }
 }
 
-fn update_readout(
-    clock: Res<SimClock>,
-    scenario: Res<ActiveScenario>,
-    model: Res<RobotModel>,
-    joints: Query<(&RobotJoint, &JointCommand, &JointState)>,
-    mut readout: Query<&mut Text, With<Readout>>,
-) {
-    let mut rows: Vec<_> = joints.iter().collect();
-    rows.sort_by_key(|(j, _, _)| j.index);
+/// Space pauses and resumes the sim.
+fn pause_on_space(keys: Res<ButtonInput<KeyCode>>, mut time: ResMut<Time<Virtual>>) {
+    if keys.just_pressed(KeyCode::Space) {
+        if time.is_paused() {
+            time.unpause();
+        } else {
+            time.pause();
+        }
+    }
+}
+
+/// The readout's text: the scenario, the time, and per joint the command, the truth and vision's
+/// estimate with its error; then what vision made of the target.
+pub fn readout_text(
+    clock: &SimClock,
+    scenario: &ActiveScenario,
+    model: &RobotModel,
+    joints: &[(RobotJoint, JointCommand, JointState)],
+    latest: Option<&LatestEstimate>,
+    paused: bool,
+) -> String {
+    let estimate = latest.and_then(|l| l.estimate.as_ref());
     let mut text = format!(
-        "{}  t = {:.2} s\n{}\n\njoint    command    true\n",
+        "{}  t = {:.2} s{}\n{}\n\njoint    command    true  estimate   error\n",
         scenario.scenario.name,
         clock.time(),
+        if paused { "  (paused)" } else { "" },
         scenario.scenario.description
     );
-    for (joint, command, state) in rows {
+    for (joint, command, state) in joints {
+        let i = joint.index;
         text.push_str(&format!(
-            "{:<8} {:>+8.3}  {:>+8.3}\n",
-            model.description.joints[joint.index].name, command.angle, state.angle
+            "{:<8} {:>+8.3}  {:>+8.3}",
+            model.description.joints[i].name, command.angle, state.angle
         ));
+        // The estimate is of frames taken a little earlier; its error is against the truth then,
+        // which the readout approximates by the truth now.
+        if let Some((_, e)) = estimate {
+            text.push_str(&format!(
+                "  {:>+8.3}  {:>+7.3}",
+                e.q[i],
+                e.q[i] - state.angle
+            ));
+        }
+        text.push('\n');
     }
-    text.push_str("\ndrag: turn   scroll: zoom");
+    if let Some(latest) = latest {
+        text.push_str(&format!("\n{} frame pairs processed", latest.processed));
+        if let Some((_, e)) = estimate {
+            text.push_str(&format!(", fit residual {:.2} px", e.residual_px));
+        }
+        if let (Some(p), Some((_, e))) = (
+            latest.target.as_ref().and_then(|(_, t)| t.position),
+            estimate,
+        ) {
+            let ee = model.kinematics.end_effector(&e.q);
+            text.push_str(&format!(
+                "\ntarget seen at ({:.2}, {:.2}, {:.2}), end effector {:.3} m from it (vision)",
+                p.x,
+                p.y,
+                p.z,
+                (ee - p).norm()
+            ));
+        }
+    }
+    text.push_str("\n\ndrag: turn   scroll: zoom   space: pause");
+    text
+}
+
+/// The joints' command and true state, in joint order.
+pub fn joint_rows(
+    joints: &Query<(&RobotJoint, &JointCommand, &JointState)>,
+) -> Vec<(RobotJoint, JointCommand, JointState)> {
+    let mut rows: Vec<_> = joints.iter().map(|(j, c, s)| (*j, *c, *s)).collect();
+    rows.sort_by_key(|(j, _, _)| j.index);
+    rows
+}
+
+#[cfg(not(target_arch = "wasm32"))]
+fn update_readout(
+    (clock, scenario, model): (Res<SimClock>, Res<ActiveScenario>, Res<RobotModel>),
+    joints: Query<(&RobotJoint, &JointCommand, &JointState)>,
+    latest: Option<Res<LatestEstimate>>,
+    time: Res<Time<Virtual>>,
+    mut readout: Query<&mut Text, With<Readout>>,
+) {
+    let text = readout_text(
+        &clock,
+        &scenario,
+        &model,
+        &joint_rows(&joints),
+        latest.as_deref(),
+        time.is_paused(),
+    );
     for mut t in &mut readout {
         t.0.clone_from(&text);
     }

@@ -4,4 +4,4 @@ pub mod camera;
 pub mod segment;
 
 pub use camera::{CameraCalibration, CameraSpec, SphereImage};
-pub use segment::{Blob, PaletteColour, SegmentOptions, Segmenter};
+pub use segment::{Blob, PaletteColour, Region, SegmentOptions, Segmenter};

@@ -247,6 +247,208 @@ impl Segmenter {
     }
 }
 
+/// One region of a colour: connected pixels, together with any others close enough to be the same
+/// object cut by something thin in front of it (see [`MERGE_GAP_PX`]).
+#[derive(Clone, Debug, PartialEq, Default)]
+pub struct Region {
+    /// Area, centroid, moments and bounds of the region alone.
+    pub blob: Blob,
+    /// Largest distance from the centroid to the centre of one of its pixels (px).
+    pub max_radius: f64,
+    /// Centres (px) of its pixels on the free rim: those next to background, where the object's
+    /// own outline is seen, rather than next to another marker colour, a dark link in front of it
+    /// or the frame's edge.
+    pub rim: Vec<Vector2<f64>>,
+}
+
+/// Connected pieces of one colour whose bounding boxes are this close (px) count as one region: a
+/// link in front of a sphere (about 5 px wide at the cameras' distance) cuts it in two.
+pub const MERGE_GAP_PX: u32 = 7;
+/// A pixel whose brightest sRGB channel is below this is dark enough to be a (black) link.
+pub const DARK_SRGB: u8 = 24;
+
+impl Region {
+    /// The farthest pixel centre's distance against the radius of a disc of the same area: about 1
+    /// for a disc (0.98 to 1.0 when digitised), 1.05 for an ellipse elongated by 10 % (the
+    /// perspective image of a sphere off the optical axis is less), 1.13 to 1.25 for a square of 10
+    /// px and more, more still for rectangles and slivers.
+    pub fn roundness(&self) -> f64 {
+        let equivalent = (self.blob.area as f64 / std::f64::consts::PI).sqrt();
+        self.max_radius / equivalent.max(0.5)
+    }
+}
+
+impl Segmenter {
+    /// The regions of palette colour `colour` inside `blob.bounds` (the colour's blob from
+    /// [`Segmenter::segment`] of the same frame), largest first: 8-connected pieces, those close
+    /// together merged, each with its free rim. Only the bounding box (and its border) is visited,
+    /// so this is cheap next to the full pass.
+    pub fn regions(
+        &self,
+        rgba: &[u8],
+        width: u32,
+        height: u32,
+        colour: usize,
+        blob: &Blob,
+    ) -> Result<Vec<Region>, SegmentError> {
+        let expected = width as usize * height as usize * 4;
+        if rgba.len() != expected {
+            return Err(SegmentError::WrongSize {
+                actual: rgba.len(),
+                expected,
+                width,
+                height,
+            });
+        }
+        if blob.area == 0 || colour >= self.names.len() {
+            return Ok(Vec::new());
+        }
+        let [u0, v0, u1, v1] = blob.bounds;
+        let (u1, v1) = (u1.min(width - 1), v1.min(height - 1));
+        if u0 > u1 || v0 > v1 {
+            return Ok(Vec::new());
+        }
+        let (bw, bh) = ((u1 - u0 + 1) as usize, (v1 - v0 + 1) as usize);
+        let class = colour as u8 + 1;
+        let w = width as usize;
+        // 0: not this colour; 1: this colour, unvisited; 2: visited.
+        let mut mask: Vec<u8> = (0..bh)
+            .flat_map(|y| (0..bw).map(move |x| (x, y)))
+            .map(|(x, y)| {
+                let i = ((v0 as usize + y) * w + u0 as usize + x) * 4;
+                let p = u32::from_le_bytes([rgba[i], rgba[i + 1], rgba[i + 2], rgba[i + 3]]);
+                let index = ((p >> 3) & 0x1f) << 10 | ((p >> 11) & 0x1f) << 5 | ((p >> 19) & 0x1f);
+                u8::from(self.lut[index as usize] == class)
+            })
+            .collect();
+        // Connected pieces, each a list of (x, y) in the box.
+        let mut pieces: Vec<Vec<(usize, usize)>> = Vec::new();
+        let mut stack = Vec::new();
+        for start in 0..mask.len() {
+            if mask[start] != 1 {
+                continue;
+            }
+            mask[start] = 2;
+            stack.push(start);
+            let mut pixels = Vec::new();
+            while let Some(i) = stack.pop() {
+                let (x, y) = (i % bw, i / bw);
+                pixels.push((x, y));
+                for dy in -1i64..=1 {
+                    for dx in -1i64..=1 {
+                        let (nx, ny) = (x as i64 + dx, y as i64 + dy);
+                        if nx < 0 || ny < 0 || nx >= bw as i64 || ny >= bh as i64 {
+                            continue;
+                        }
+                        let j = ny as usize * bw + nx as usize;
+                        if mask[j] == 1 {
+                            mask[j] = 2;
+                            stack.push(j);
+                        }
+                    }
+                }
+            }
+            pieces.push(pixels);
+        }
+        // Pieces whose boxes are within MERGE_GAP_PX of each other form one region.
+        let boxes: Vec<[usize; 4]> = pieces
+            .iter()
+            .map(|p| {
+                p.iter().fold([usize::MAX, usize::MAX, 0, 0], |b, &(x, y)| {
+                    [b[0].min(x), b[1].min(y), b[2].max(x), b[3].max(y)]
+                })
+            })
+            .collect();
+        let gap = MERGE_GAP_PX as usize;
+        let near = |a: &[usize; 4], b: &[usize; 4]| {
+            a[0] <= b[2] + gap && b[0] <= a[2] + gap && a[1] <= b[3] + gap && b[1] <= a[3] + gap
+        };
+        let mut group: Vec<usize> = (0..pieces.len()).collect();
+        let root = |group: &mut Vec<usize>, mut i: usize| {
+            while group[i] != i {
+                group[i] = group[group[i]];
+                i = group[i];
+            }
+            i
+        };
+        for a in 0..pieces.len() {
+            for b in a + 1..pieces.len() {
+                if near(&boxes[a], &boxes[b]) {
+                    let (ra, rb) = (root(&mut group, a), root(&mut group, b));
+                    group[ra.max(rb)] = ra.min(rb);
+                }
+            }
+        }
+        let mut members: std::collections::BTreeMap<usize, Vec<(usize, usize)>> =
+            std::collections::BTreeMap::new();
+        for (i, piece) in pieces.into_iter().enumerate() {
+            let r = root(&mut group, i);
+            members.entry(r).or_default().extend(piece);
+        }
+        // The class of a frame pixel, or None outside the frame; and whether it is dark.
+        let at = |u: i64, v: i64| -> Option<(u8, bool)> {
+            if u < 0 || v < 0 || u >= width as i64 || v >= height as i64 {
+                return None;
+            }
+            let i = (v as usize * w + u as usize) * 4;
+            let p = u32::from_le_bytes([rgba[i], rgba[i + 1], rgba[i + 2], rgba[i + 3]]);
+            let index = ((p >> 3) & 0x1f) << 10 | ((p >> 11) & 0x1f) << 5 | ((p >> 19) & 0x1f);
+            let dark = rgba[i].max(rgba[i + 1]).max(rgba[i + 2]) < DARK_SRGB;
+            Some((self.lut[index as usize], dark))
+        };
+        let mut regions = Vec::new();
+        for pixels in members.into_values() {
+            let n = pixels.len() as f64;
+            let (su, sv) = pixels
+                .iter()
+                .fold((0.0, 0.0), |(a, b), &(x, y)| (a + x as f64, b + y as f64));
+            let (mu, mv) = (su / n, sv / n);
+            let mut m = [0.0; 3];
+            let mut max_r2: f64 = 0.0;
+            let mut bounds = [u32::MAX, u32::MAX, 0, 0];
+            let mut rim = Vec::new();
+            for &(x, y) in &pixels {
+                let (du, dv) = (x as f64 - mu, y as f64 - mv);
+                m[0] += du * du;
+                m[1] += du * dv;
+                m[2] += dv * dv;
+                max_r2 = max_r2.max(du * du + dv * dv);
+                let (u, v) = (u0 + x as u32, v0 + y as u32);
+                bounds = [
+                    bounds[0].min(u),
+                    bounds[1].min(v),
+                    bounds[2].max(u),
+                    bounds[3].max(v),
+                ];
+                // On the free rim: a 4-neighbour is background (no palette colour, not dark), and
+                // none is off the frame.
+                let neighbours = [(-1, 0), (1, 0), (0, -1), (0, 1)]
+                    .map(|(dx, dy)| at(u as i64 + dx, v as i64 + dy));
+                let free = neighbours.iter().any(|n| matches!(n, Some((0, false))));
+                let framed = neighbours.iter().all(Option::is_some);
+                let occluded = neighbours
+                    .iter()
+                    .any(|n| matches!(n, Some((c, dark)) if (*c != 0 && *c != class) || (*c == 0 && *dark)));
+                if free && framed && !occluded {
+                    rim.push(Vector2::new(u as f64 + 0.5, v as f64 + 0.5));
+                }
+            }
+            regions.push(Region {
+                blob: Blob {
+                    area: pixels.len() as u64,
+                    centroid: Vector2::new(u0 as f64 + mu + 0.5, v0 as f64 + mv + 0.5),
+                    second_moments: m.map(|x| x / n),
+                    bounds,
+                },
+                max_radius: max_r2.sqrt(),
+                rim,
+            });
+        }
+        regions.sort_by_key(|r| std::cmp::Reverse(r.blob.area));
+        Ok(regions)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -342,6 +544,72 @@ mod tests {
         assert!((blobs[3].centroid - Vector2::new(32.0, 24.0)).norm() < 1e-9);
         assert_eq!(blobs[3].bounds, [0, 0, 63, 47]);
         assert!(blobs.iter().enumerate().all(|(i, b)| i == 3 || b.area == 0));
+    }
+
+    /// A frame with an axis-aligned filled square of `colour` (linear RGB) at (x0, y0), side `side`.
+    fn add_square(data: &mut [u8], w: u32, x0: u32, y0: u32, side: u32, colour: [f64; 3]) {
+        for y in y0..y0 + side {
+            for x in x0..x0 + side {
+                let i = ((y * w + x) * 4) as usize;
+                data[i..i + 3].copy_from_slice(&colour.map(linear_to_srgb_u8));
+            }
+        }
+    }
+
+    #[test]
+    fn regions_split_a_colour_and_tell_a_disc_from_a_square() {
+        let orange = [1.0, 0.5, 0.0];
+        let (w, h) = (120, 80);
+        // Discs from the size of the target at 18 m (radius ~6.6 px) up, beside a square.
+        for radius in [5.0, 6.6, 9.0, 14.0] {
+            let mut data = frame(w, h, &[(30.3, 40.6, radius, orange, 0.6)]);
+            add_square(
+                &mut data,
+                w,
+                70,
+                30,
+                (2.0 * radius) as u32,
+                orange.map(|c| c * 0.5),
+            );
+            let s = Segmenter::new(&palette(), SegmentOptions::default());
+            let blobs = s.segment(&data, w, h).unwrap();
+            let regions = s.regions(&data, w, h, 4, &blobs[4]).unwrap();
+            assert_eq!(regions.len(), 2, "radius {radius}");
+            let total: u64 = regions.iter().map(|r| r.blob.area).sum();
+            assert_eq!(total, blobs[4].area);
+            let disc = regions
+                .iter()
+                .find(|r| r.blob.centroid.x < 50.0)
+                .expect("the disc");
+            let square = regions
+                .iter()
+                .find(|r| r.blob.centroid.x > 50.0)
+                .expect("the square");
+            // A digital disc's centroid is off its true centre by up to about a pixel over r.
+            assert!(
+                (disc.blob.centroid - Vector2::new(30.3, 40.6)).norm() < 1.2 / radius,
+                "{disc:?}"
+            );
+            assert!(
+                disc.roundness() < 1.03,
+                "disc r {radius}: {}",
+                disc.roundness()
+            );
+            assert!(
+                square.roundness() > 1.12,
+                "square r {radius}: {}",
+                square.roundness()
+            );
+        }
+    }
+
+    #[test]
+    fn regions_of_an_absent_colour_or_a_wrong_buffer() {
+        let s = Segmenter::new(&palette(), SegmentOptions::default());
+        let data = frame(20, 10, &[]);
+        let blobs = s.segment(&data, 20, 10).unwrap();
+        assert!(s.regions(&data, 20, 10, 4, &blobs[4]).unwrap().is_empty());
+        assert!(s.regions(&data[..10], 20, 10, 4, &blobs[4]).is_err());
     }
 
     #[test]

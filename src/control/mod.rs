@@ -1,0 +1,645 @@
+//! Closed-loop Jacobian control: steer the end effector onto the target from what vision sees.
+//!
+//! Pure maths, no Bevy, no ground truth. Once per control period (a new frame pair's estimate) the
+//! controller takes the vision estimate of the joint angles and of the target, and plans the
+//! joint reference for the next period as a ramp:
+//!
+//! - **Latency.** Frames reach the controller some time after they were taken. The estimate at the
+//!   frame's time is carried to now by adding what the controller itself commanded since then
+//!   (`q_now = q_est(t_f) + r(now) - r(t_f)`), and the target is carried forward at its observed
+//!   velocity.
+//! - **Step.** The goal is the target's predicted position at the end of the period. Damped least
+//!   squares with the analytic Jacobian, iterated from the current pose (the Levenberg-Marquardt
+//!   solver of [`crate::robot::Kinematics::solve_ik`], every step clamped into the joint limits),
+//!   gives the nearest joint angles on the arm's current branch that reach it, or the closest pose
+//!   the arm can reach from there: a target out of reach leaves the arm holding that pose. When the
+//!   current branch is stuck against a limit, a search from spread starts may move the arm to
+//!   another branch, only when that gets clearly closer (no hopping between branches).
+//! - **Integral action.** The step is added to the reference, not to the estimate, so a steady
+//!   lag of the motors is corrected rather than kept.
+//! - **Redundancy.** With more free joints than the three position coordinates, the null space of
+//!   the step pulls each joint towards the middle of its range.
+
+use std::collections::VecDeque;
+
+use nalgebra::{DMatrix, DVector, Matrix3, Point3, Vector3};
+
+use crate::robot::{IkOptions, Kinematics, RobotDescription};
+
+/// Settings of the controller.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ControllerConfig {
+    /// Per joint: held at 0 (true) or moved by the controller.
+    pub frozen: Vec<bool>,
+    /// Fraction of the way from the current pose to the solution moved per control period, on top
+    /// of the target's own motion (0 to 1): below 1, so that the motors' lag and the frames'
+    /// latency do not make the loop ring.
+    pub gain: f64,
+    /// Damping `l` of the least-squares step (m): keeps steps finite at singular poses.
+    pub damping: f64,
+    /// Per control period, the largest move of a joint away from its limits through the null space,
+    /// as a fraction of its half range (redundant chains only).
+    pub null_space_gain: f64,
+    /// Per joint, the speed the controller commands at most (rad/s): the joint's own limit, or
+    /// [`MAX_CONTROL_RATE`] if lower, so that the cameras (30 frames/s) can follow the arm.
+    pub velocity_limits: Vec<f64>,
+}
+
+impl ControllerConfig {
+    /// The defaults for a robot, with the named joints frozen.
+    pub fn new(robot: &RobotDescription, frozen: &[String]) -> Self {
+        Self {
+            frozen: robot
+                .joints
+                .iter()
+                .map(|j| frozen.contains(&j.name))
+                .collect(),
+            gain: 0.35,
+            damping: 0.05,
+            null_space_gain: 0.02,
+            velocity_limits: robot
+                .joints
+                .iter()
+                .map(|j| j.velocity.min(MAX_CONTROL_RATE))
+                .collect(),
+        }
+    }
+}
+
+/// The target's recent observed positions, for a prediction of where it is now. The arm hides the
+/// target whenever the end effector is on it, so sightings come in bursts with gaps of up to a
+/// second or two; the prediction fits a constant acceleration to the last [`TRACK_WINDOW_S`] of
+/// sightings (a constant velocity, or the last position, when they are too few or too close in
+/// time) and extrapolates it.
+#[derive(Clone, Debug, Default)]
+struct TargetTrack {
+    /// (time, position) of the recent observations, oldest first.
+    seen: VecDeque<(f64, Point3<f64>)>,
+}
+
+/// Observations kept for the fit (s before the newest).
+const TRACK_WINDOW_S: f64 = 1.5;
+/// The target is not extrapolated further than this past its last observation (s).
+const MAX_EXTRAPOLATION_S: f64 = 2.0;
+
+impl TargetTrack {
+    fn observe(&mut self, t: f64, p: Point3<f64>) {
+        if self.seen.back().is_some_and(|(t0, _)| t <= *t0) {
+            return;
+        }
+        self.seen.push_back((t, p));
+        while self
+            .seen
+            .front()
+            .is_some_and(|(t0, _)| *t0 < t - TRACK_WINDOW_S)
+        {
+            self.seen.pop_front();
+        }
+    }
+
+    fn predict(&self, t: f64) -> Option<Point3<f64>> {
+        let &(t_last, p_last) = self.seen.back()?;
+        let (t_first, _) = *self.seen.front()?;
+        let span = t_last - t_first;
+        let dt = (t - t_last).clamp(0.0, MAX_EXTRAPOLATION_S);
+        // Least squares of p(s) = a + b s + c s^2 / 2, s = time - t_last, over the window; the
+        // order drops with the observations' spread in time.
+        let order = match (self.seen.len(), span) {
+            (n, span) if n >= 6 && span >= 0.8 => 2,
+            (n, span) if n >= 2 && span >= 0.1 => 1,
+            _ => 0,
+        };
+        if order == 0 {
+            return Some(p_last);
+        }
+        let k = order + 1;
+        let mut ata = DMatrix::<f64>::zeros(k, k);
+        let mut atb = DMatrix::<f64>::zeros(k, 3);
+        for (ti, pi) in &self.seen {
+            let s = ti - t_last;
+            let basis = [1.0, s, 0.5 * s * s];
+            for r in 0..k {
+                for c in 0..k {
+                    ata[(r, c)] += basis[r] * basis[c];
+                }
+                for axis in 0..3 {
+                    atb[(r, axis)] += basis[r] * pi[axis];
+                }
+            }
+        }
+        let coefficients = ata.lu().solve(&atb)?;
+        let at = [1.0, dt, 0.5 * dt * dt];
+        let predicted: Point3<f64> = Point3::from(Vector3::<f64>::from_fn(|axis, _| {
+            (0..k).map(|r| coefficients[(r, axis)] * at[r]).sum::<f64>()
+        }));
+        predicted
+            .coords
+            .iter()
+            .all(|c| c.is_finite())
+            .then_some(predicted)
+    }
+}
+
+/// One ramp of the joint reference: from `from` at `start` to `to` at `start + period`.
+#[derive(Clone, Debug, PartialEq)]
+struct Ramp {
+    start: f64,
+    period: f64,
+    from: Vec<f64>,
+    to: Vec<f64>,
+}
+
+impl Ramp {
+    fn at(&self, t: f64) -> Vec<f64> {
+        let s = ((t - self.start) / self.period).clamp(0.0, 1.0);
+        self.from
+            .iter()
+            .zip(&self.to)
+            .map(|(a, b)| a + (b - a) * s)
+            .collect()
+    }
+
+    fn rate(&self, t: f64) -> Vec<f64> {
+        let moving = t >= self.start && t < self.start + self.period;
+        self.from
+            .iter()
+            .zip(&self.to)
+            .map(|(a, b)| if moving { (b - a) / self.period } else { 0.0 })
+            .collect()
+    }
+}
+
+/// What the controller planned in one period, for the record.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ControlStep {
+    /// Sim time of the plan (s).
+    pub time: f64,
+    /// The end effector's position now, as vision has it (m, robot frame).
+    pub end_effector: Point3<f64>,
+    /// Where the target is now, as vision has it (m), if it has been seen.
+    pub target: Option<Point3<f64>>,
+    /// The joint reference at the end of the period (rad).
+    pub reference: Vec<f64>,
+}
+
+/// The Jacobian controller: plans the joint reference from the vision estimates.
+#[derive(Clone, Debug)]
+pub struct JacobianController {
+    kinematics: Kinematics,
+    limits: Vec<(f64, f64)>,
+    config: ControllerConfig,
+    /// The recent ramps, newest last, to look the reference up at a frame's time.
+    ramps: VecDeque<Ramp>,
+    target: TargetTrack,
+    /// The joint solution for the target, followed from period to period.
+    solution: Option<Vec<f64>>,
+}
+
+/// The fastest the controller moves a joint (rad/s): several times what following SPEC's target
+/// needs (about 0.2 rad/s), and slow enough that no joint turns more than 0.05 rad between frames.
+pub const MAX_CONTROL_RATE: f64 = 1.5;
+
+/// Ramps kept to look the reference up in the past (more than the frames' latency).
+const RAMPS_KEPT: usize = 32;
+/// A solution on another branch of the arm is taken only when it gets this much closer (m).
+const BRANCH_SWITCH_M: f64 = 0.25;
+
+impl JacobianController {
+    /// A controller for this robot, starting with the reference at `start`.
+    pub fn new(robot: &RobotDescription, config: ControllerConfig, start: &[f64]) -> Self {
+        let kinematics = Kinematics::new(robot);
+        let limits = kinematics.limits();
+        let start: Vec<f64> = start
+            .iter()
+            .zip(&limits)
+            .zip(&config.frozen)
+            .map(|((&q, &(lo, hi)), &frozen)| if frozen { 0.0 } else { q }.clamp(lo, hi))
+            .collect();
+        let mut ramps = VecDeque::new();
+        ramps.push_back(Ramp {
+            start: f64::NEG_INFINITY,
+            period: 1.0,
+            from: start.clone(),
+            to: start,
+        });
+        Self {
+            kinematics,
+            limits,
+            config,
+            ramps,
+            target: TargetTrack::default(),
+            solution: None,
+        }
+    }
+
+    /// The joint reference at time `t` (rad): what the motors should hold now.
+    pub fn reference(&self, t: f64) -> Vec<f64> {
+        self.ramp_at(t).at(t)
+    }
+
+    /// The joint reference's rate at time `t` (rad/s), fed forward to the motors.
+    pub fn reference_rate(&self, t: f64) -> Vec<f64> {
+        self.ramp_at(t).rate(t)
+    }
+
+    fn ramp_at(&self, t: f64) -> &Ramp {
+        self.ramps
+            .iter()
+            .rev()
+            .find(|r| r.start <= t)
+            .unwrap_or_else(|| self.ramps.front().expect("never empty"))
+    }
+
+    /// Takes a target position seen in the frames of time `t`.
+    pub fn observe_target(&mut self, t: f64, position: Point3<f64>) {
+        if position.coords.iter().all(|c| c.is_finite()) {
+            self.target.observe(t, position);
+        }
+    }
+
+    /// Plans the next `period` seconds from `now`, given the joint estimate `q_est` of the frames
+    /// taken at `frame_time`.
+    pub fn plan(&mut self, now: f64, period: f64, frame_time: f64, q_est: &[f64]) -> ControlStep {
+        let n = self.limits.len();
+        let r_now = self.reference(now);
+        let r_frame = self.reference(frame_time);
+        // The estimate carried from the frame's time to now by the reference's own motion.
+        let q_now: Vec<f64> = (0..n)
+            .map(|i| {
+                let q = if q_est[i].is_finite() {
+                    q_est[i]
+                } else {
+                    r_frame[i]
+                };
+                (q + r_now[i] - r_frame[i]).clamp(self.limits[i].0, self.limits[i].1)
+            })
+            .collect();
+        let end_effector = self.kinematics.end_effector(&q_now);
+        let target_now = self.target.predict(now);
+        let dq = match (target_now, self.target.predict(now + period)) {
+            (Some(here), Some(next)) => {
+                // The solution is followed from period to period, not re-solved from the pose the
+                // arm happens to be in, so that the branch it is on changes only by decision.
+                let mut start = self.solution.clone().unwrap_or_else(|| q_now.clone());
+                // With joints to spare, the solution also slides along the self-motion, away from
+                // the limits, before it is refined for the target.
+                if self.redundant() {
+                    let pull = self.null_space_pull(&start);
+                    let inside = (0..n).all(|i| {
+                        let (lo, hi) = self.limits[i];
+                        (lo..=hi).contains(&(start[i] + pull[i]))
+                    });
+                    if inside {
+                        start.iter_mut().zip(pull).for_each(|(q, p)| *q += p);
+                    }
+                }
+                let solution_now = self.solve(&here, &start);
+                let solution_next = self.solve(&next, &solution_now);
+                let dq = self.step(&q_now, &r_now, &solution_now, &solution_next, period);
+                self.solution = Some(solution_now);
+                dq
+            }
+            _ => vec![0.0; n],
+        };
+        let to: Vec<f64> = (0..n)
+            .map(|i| {
+                if self.config.frozen[i] {
+                    0.0
+                } else {
+                    (r_now[i] + dq[i]).clamp(self.limits[i].0, self.limits[i].1)
+                }
+            })
+            .collect();
+        self.ramps.push_back(Ramp {
+            start: now,
+            period,
+            from: r_now,
+            to: to.clone(),
+        });
+        while self.ramps.len() > RAMPS_KEPT {
+            self.ramps.pop_front();
+        }
+        ControlStep {
+            time: now,
+            end_effector,
+            target: target_now,
+            reference: to,
+        }
+    }
+
+    /// Joint angles that put the end effector on `goal`, nearest `q` on its branch; when that
+    /// branch is stuck against a limit, a clearly closer pose on another branch.
+    fn solve(&self, goal: &Point3<f64>, q: &[f64]) -> Vec<f64> {
+        let frozen: Vec<usize> = (0..q.len()).filter(|&i| self.config.frozen[i]).collect();
+        // Damped least squares iterated from the current pose (Levenberg-Marquardt, each step
+        // clamped into the limits): the nearest solution on the arm's current branch, or the
+        // closest pose it can reach from there.
+        let local = IkOptions {
+            tolerance: 1e-5,
+            max_iterations: 30,
+            restarts: 0,
+            frozen,
+        };
+        let best = self.kinematics.solve_ik(goal, q, &local);
+        if best.converged {
+            return best.q;
+        }
+        // Stuck on this branch (against a limit). Look nearby first: starts a little away from
+        // the current solution, one joint at a time, keeping the one that reaches the goal with
+        // the least joint motion; then anywhere. Move only for a clearly better pose, so that the
+        // arm does not hop between branches of similar reach.
+        let mut candidates = Vec::new();
+        for i in (0..q.len()).filter(|&i| !self.config.frozen[i]) {
+            for delta in [-0.6, 0.6, -1.2, 1.2] {
+                let mut start = q.to_vec();
+                start[i] += delta;
+                candidates.push(self.kinematics.solve_ik(goal, &start, &local));
+            }
+        }
+        let distance = |a: &[f64]| -> f64 { a.iter().zip(q).map(|(x, y)| (x - y).abs()).sum() };
+        let near = candidates
+            .into_iter()
+            .filter(|c| c.converged)
+            .min_by(|a, b| distance(&a.q).total_cmp(&distance(&b.q)));
+        let alternative = near.unwrap_or_else(|| {
+            self.kinematics.solve_ik(
+                goal,
+                q,
+                &IkOptions {
+                    restarts: 8,
+                    ..local.clone()
+                },
+            )
+        });
+        if alternative.residual < best.residual - BRANCH_SWITCH_M {
+            alternative.q
+        } else {
+            best.q
+        }
+    }
+
+    /// Joint motion for one period: the change of the solution from the target now to the target
+    /// at the period's end (feed-forward), plus a fraction of the way from the current pose to the
+    /// solution now (feedback); within limits and speed limits.
+    fn step(
+        &self,
+        q_now: &[f64],
+        r_now: &[f64],
+        solution_now: &[f64],
+        solution_next: &[f64],
+        period: f64,
+    ) -> Vec<f64> {
+        let n = q_now.len();
+        let gain = self.config.gain;
+        let mut dq: Vec<f64> = (0..n)
+            .map(|i| {
+                if self.config.frozen[i] {
+                    0.0
+                } else {
+                    (solution_next[i] - solution_now[i]) + gain * (solution_now[i] - q_now[i])
+                }
+            })
+            .collect();
+        // Limits on the reference, then the speed limits, scaling the whole step.
+        for i in 0..n {
+            let (lo, hi) = self.limits[i];
+            dq[i] = (r_now[i] + dq[i]).clamp(lo, hi) - r_now[i];
+        }
+        let scale = (0..n)
+            .map(|i| {
+                let max = self.config.velocity_limits[i] * period;
+                if dq[i].abs() > max && max > 0.0 {
+                    max / dq[i].abs()
+                } else {
+                    1.0
+                }
+            })
+            .fold(1.0, f64::min);
+        dq.iter().map(|d| d * scale).collect()
+    }
+
+    /// Whether more joints are free than the three position coordinates, and the null space pulls.
+    fn redundant(&self) -> bool {
+        self.config.frozen.iter().filter(|f| !**f).count() > 3 && self.config.null_space_gain > 0.0
+    }
+
+    /// A joint motion that leaves the end effector where it is (to first order) and pulls each
+    /// free joint towards the middle of its range: the null space of the damped Jacobian at `q`.
+    fn null_space_pull(&self, q: &[f64]) -> Vec<f64> {
+        let n = q.len();
+        let mut columns = vec![Vector3::zeros(); n];
+        self.kinematics
+            .point_and_jacobian(q, self.kinematics.end_effector_point(), &mut columns);
+        let free: Vec<usize> = (0..n).filter(|&i| !self.config.frozen[i]).collect();
+        let mut out = vec![0.0; n];
+        let j = DMatrix::from_fn(3, free.len(), |r, c| columns[free[c]][r]);
+        let mut a: Matrix3<f64> = Matrix3::identity() * self.config.damping.powi(2);
+        for &i in &free {
+            a += columns[i] * columns[i].transpose();
+        }
+        let Some(inverse) = a.try_inverse() else {
+            return out;
+        };
+        let inverse = DMatrix::from_fn(3, 3, |r, c| inverse[(r, c)]);
+        let pseudo = j.transpose() * inverse;
+        // Down the gradient of sum(1 / (1 - u^2)), u = (q - mid) / half range: 1 at mid-range,
+        // without bound at a limit, so the joints nearest their limits pull hardest. The whole pull
+        // is scaled so that no joint moves by more than `null_space_gain` of its half range.
+        let mut pull = DVector::from_fn(free.len(), |k, _| {
+            let (lo, hi) = self.limits[free[k]];
+            let half = (0.5 * (hi - lo)).max(1e-6);
+            let u = ((q[free[k]] - 0.5 * (lo + hi)) / half).clamp(-0.999, 0.999);
+            // The gradient itself (d/dq, not d/du): projected, it is then a descent direction.
+            -2.0 * u / (1.0 - u * u).powi(2) / half
+        });
+        let largest = (0..free.len())
+            .map(|k| {
+                let (lo, hi) = self.limits[free[k]];
+                pull[k].abs() / (0.5 * (hi - lo)).max(1e-6)
+            })
+            .fold(0.0, f64::max);
+        if largest > 0.0 {
+            pull *= self.config.null_space_gain / largest.max(1.0);
+        }
+        let projected = (DMatrix::identity(free.len(), free.len()) - &pseudo * &j) * pull;
+        for (k, &i) in free.iter().enumerate() {
+            out[i] = if projected[k].is_finite() {
+                projected[k]
+            } else {
+                0.0
+            };
+        }
+        out
+    }
+}
+
+/// Whether an end-effector position (robot frame) can be reached with the frozen joints held at
+/// 0: an IK solve from several starts gets within 1 mm. For reports, which judge tracking on the
+/// reachable part of a target's path.
+pub fn is_reachable(kinematics: &Kinematics, target: &Point3<f64>, frozen: &[bool]) -> bool {
+    let options = IkOptions {
+        tolerance: 1e-4,
+        frozen: (0..frozen.len()).filter(|&i| frozen[i]).collect(),
+        ..IkOptions::default()
+    };
+    let start = vec![0.1; kinematics.joint_count()];
+    let start: Vec<f64> = start
+        .iter()
+        .zip(frozen)
+        .map(|(&q, &f)| if f { 0.0 } else { q })
+        .collect();
+    kinematics.solve_ik(target, &start, &options).residual <= 1e-3
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn robot() -> RobotDescription {
+        RobotDescription::default_robot()
+    }
+
+    /// Runs the controller against a perfect, instant plant (the joints are at the reference)
+    /// and a perfect view of a target, for `seconds`; returns the end-effector errors (m).
+    fn run(
+        frozen: &[&str],
+        target: impl Fn(f64) -> Point3<f64>,
+        seconds: f64,
+        latency: f64,
+    ) -> (Vec<f64>, JacobianController) {
+        let robot = robot();
+        let names: Vec<String> = frozen.iter().map(|s| s.to_string()).collect();
+        let mut c =
+            JacobianController::new(&robot, ControllerConfig::new(&robot, &names), &[0.0; 4]);
+        let k = Kinematics::new(&robot);
+        let period = 1.0 / 30.0;
+        let mut errors = Vec::new();
+        let mut t = 0.0;
+        while t < seconds {
+            t += period;
+            let frame_time = t - latency;
+            let q_seen = c.reference(frame_time);
+            c.observe_target(frame_time, target(frame_time));
+            let step = c.plan(t, period, frame_time, &q_seen);
+            assert!(step.reference.iter().all(|q| q.is_finite()));
+            for (q, (lo, hi)) in step.reference.iter().zip(k.limits()) {
+                assert!(*q >= lo - 1e-12 && *q <= hi + 1e-12);
+            }
+            errors.push((k.end_effector(&c.reference(t)) - target(t)).norm());
+        }
+        (errors, c)
+    }
+
+    fn spec_target(t: f64) -> Point3<f64> {
+        use std::f64::consts::PI;
+        // SPEC's path, in the frame of joint1 (world z = 0.5).
+        Point3::new(
+            3.0 * (PI * t / 20.0).cos(),
+            4.0 * (PI * t / 14.0).sin() + 0.5,
+            (PI * t / 18.0).sin() + 4.5 + 0.5,
+        )
+    }
+
+    #[test]
+    fn follows_a_reachable_target_from_the_singular_home_pose() {
+        // A smooth path the arm can follow with joint2 frozen, well inside the joint limits.
+        let k = Kinematics::new(&robot());
+        let target = |t: f64| {
+            k.end_effector(&[
+                0.5 + 0.6 * (0.3 * t).sin(),
+                0.0,
+                0.4 + 0.3 * (0.25 * t).cos(),
+                0.6 + 0.3 * (0.2 * t).sin(),
+            ])
+        };
+        let (errors, _) = run(&["joint2"], target, 20.0, 2.0 / 30.0);
+        let late = &errors[errors.len() / 2..];
+        let worst = late.iter().cloned().fold(0.0, f64::max);
+        assert!(worst < 0.01, "worst late error {worst} m");
+    }
+
+    #[test]
+    fn all_four_joints_use_the_null_space_to_move_towards_mid_range() {
+        // Start at a pose that reaches a fixed target with joints near their limits: the null space
+        // must move them away while the end effector stays on the target.
+        let robot = robot();
+        let k = Kinematics::new(&robot);
+        let q0 = [2.8, 1.3, -1.3, 0.5];
+        let goal = k.end_effector(&q0);
+        let mut c = JacobianController::new(&robot, ControllerConfig::new(&robot, &[]), &q0);
+        let period = 1.0 / 30.0;
+        for i in 1..=600 {
+            let t = i as f64 * period;
+            let seen = t - 2.0 * period;
+            let q = c.reference(seen);
+            c.observe_target(seen, goal);
+            c.plan(t, period, seen, &q);
+        }
+        let q = c.reference(20.0);
+        let error = (k.end_effector(&q) - goal).norm();
+        assert!(error < 1e-3, "end effector {error} m off the target");
+        // The joint-limit index the pull descends: 1 per joint at mid-range, growing without bound
+        // at a limit. This arm's self-motion (a turn about the line from joint2 to the end
+        // effector) can lower it only a little here (to its minimum along that motion, 12.07).
+        let index = |q: &[f64]| -> f64 {
+            q.iter()
+                .zip(k.limits())
+                .map(|(q, (lo, hi))| {
+                    let u = (q - 0.5 * (lo + hi)) / (0.5 * (hi - lo));
+                    1.0 / (1.0 - u * u)
+                })
+                .sum()
+        };
+        assert!(
+            index(&q) < index(&q0) - 0.2,
+            "joint-limit index {} from {}: {q:?}",
+            index(&q),
+            index(&q0)
+        );
+        // SPEC's target path, mostly out of reach (closer than 4.25 m to joint2): finite, in limits.
+        let (errors, _) = run(&[], spec_target, 30.0, 2.0 / 30.0);
+        assert!(errors.iter().all(|e| e.is_finite()));
+    }
+
+    #[test]
+    fn an_unreachable_target_is_held_at_the_closest_pose_without_jitter() {
+        // Below joint1's frame: out of reach with joint2 frozen (z >= 4 above joint1).
+        let target = |_t: f64| Point3::new(3.0, 1.0, 3.0);
+        let (errors, c) = run(&["joint2"], target, 10.0, 2.0 / 30.0);
+        let k = Kinematics::new(&robot());
+        let best = k
+            .solve_ik(
+                &target(0.0),
+                &[0.3, 0.0, 0.3, 0.3],
+                &IkOptions {
+                    frozen: vec![1],
+                    ..IkOptions::default()
+                },
+            )
+            .residual;
+        let last = *errors.last().expect("ran");
+        assert!(last - best < 0.01, "held at {last} m, closest is {best} m");
+        // Over the last 3 s the reference stays still.
+        let a = c.reference(7.0);
+        let b = c.reference(10.0);
+        let moved = a
+            .iter()
+            .zip(&b)
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0, f64::max);
+        assert!(moved < 1e-3, "moved {moved} rad while holding");
+        assert_eq!(c.reference(10.0)[1], 0.0, "joint2 stays frozen");
+    }
+
+    #[test]
+    fn no_target_yet_and_garbage_estimates_give_finite_commands() {
+        let robot = robot();
+        let mut c = JacobianController::new(&robot, ControllerConfig::new(&robot, &[]), &[0.0; 4]);
+        let step = c.plan(0.1, 0.1, 0.0, &[f64::NAN, 0.0, f64::INFINITY, 0.0]);
+        assert!(step.reference.iter().all(|q| q.is_finite()));
+        c.observe_target(0.2, Point3::new(f64::NAN, 0.0, 0.0));
+        c.observe_target(0.2, Point3::new(1.0, 1.0, 6.0));
+        let step = c.plan(0.3, 0.1, 0.2, &[0.0; 4]);
+        assert!(step.reference.iter().all(|q| q.is_finite()));
+    }
+}

@@ -1,0 +1,519 @@
+//! The target's 3D position from the two images alone. In each image, a circle of the size a
+//! sphere of the target's radius would have is fitted to the free rim of each orange region (the
+//! part of its outline next to background, not next to a marker or a link in front of it), so the
+//! sphere is found even when the arm hides part of it, which it does whenever the end effector is
+//! on the target; a box of the same colour beside it does not fit a circle and is passed over. The
+//! two centres are triangulated, correcting for the offset between a sphere's image centre and its
+//! centre's projection.
+//!
+//! Pure maths, no Bevy, no ground truth: the inputs are the orange regions found in each image,
+//! the camera calibrations and the target's radius.
+
+use nalgebra::{Matrix3, Point3, Vector2, Vector3};
+
+use crate::vision::camera::triangulate;
+use crate::vision::segment::MERGE_GAP_PX;
+use crate::vision::{CameraCalibration, Region};
+
+/// Fewest free-rim pixels a circle is fitted to.
+pub const MIN_RIM: usize = 8;
+/// Largest RMS distance (px) of the rim from the fitted circle: a sphere's outline stays within a
+/// few tenths of a pixel of it, a box's corners stand off by a pixel and more.
+pub const MAX_RIM_RMS_PX: f64 = 0.6;
+/// Fewest of [`RIM_SECTORS`] sectors around the centre that the rim must reach into: a short arc
+/// does not pin the centre down.
+pub const MIN_RIM_SECTORS: usize = 6;
+/// Sectors (of equal angle) the rim's coverage is counted in.
+pub const RIM_SECTORS: usize = 16;
+/// In the joint fit of both images, fewest sectors each image's rim must reach into (one image
+/// must still reach [`MIN_RIM_SECTORS`]).
+pub const MIN_SECTORS_PER_IMAGE: usize = 3;
+/// Largest distance (px) between a fitted centre and the triangulated sphere's image centre.
+pub const MAX_REPROJECTION_PX: f64 = 1.5;
+
+/// What one camera made of the target.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TargetSighting {
+    /// Image centre (px) of the circle taken for the sphere, if one fitted.
+    pub centre: Option<Vector2<f64>>,
+    /// RMS distance (px) of its rim from that circle.
+    pub rim_rms_px: Option<f64>,
+    /// Orange regions seen in the image (the sphere, a distractor, pieces of them).
+    pub regions: usize,
+}
+
+/// The target as vision saw it in one frame pair.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TargetObservation {
+    /// The sphere's centre, robot frame (m), when both cameras saw enough of it and agree.
+    pub position: Option<Point3<f64>>,
+    /// Per camera: what was seen.
+    pub sightings: Vec<TargetSighting>,
+}
+
+/// A circle of known radius fitted to rim pixels.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct CircleFit {
+    centre: Vector2<f64>,
+    rms: f64,
+}
+
+/// How many of [`RIM_SECTORS`] equal sectors around `centre` the rim pixels reach into.
+fn sectors(rim: &[Vector2<f64>], centre: Vector2<f64>) -> usize {
+    let mut hit = [false; RIM_SECTORS];
+    for p in rim {
+        let d = p - centre;
+        let a = d.y.atan2(d.x) + std::f64::consts::PI;
+        let k = ((a / std::f64::consts::TAU) * RIM_SECTORS as f64) as usize;
+        hit[k.min(RIM_SECTORS - 1)] = true;
+    }
+    hit.iter().filter(|h| **h).count()
+}
+
+/// Fits a circle to rim pixel centres by Gauss-Newton from `start`: of radius `radius` (px) when
+/// given, else of the radius that fits best. `None` when the rim is too short, too narrow an arc,
+/// or not a circle (of that size).
+fn fit_circle(rim: &[Vector2<f64>], radius: Option<f64>, start: Vector2<f64>) -> Option<CircleFit> {
+    if rim.len() < MIN_RIM {
+        return None;
+    }
+    // A digital disc's edge pixels have their centres half a pixel inside its outline on average.
+    let mut r = match radius {
+        Some(radius) if radius.is_finite() && radius > 1.0 => radius - 0.5,
+        Some(_) => return None,
+        None => rim.iter().map(|p| (p - start).norm()).sum::<f64>() / rim.len() as f64,
+    };
+    let mut c = start;
+    for _ in 0..20 {
+        // Parameters (cx, cy, r); r held when the radius is given.
+        let mut jtj = Matrix3::zeros();
+        let mut jtr = Vector3::zeros();
+        for p in rim {
+            let d = p - c;
+            let dist = d.norm().max(1e-9);
+            let j = Vector3::new(-d.x / dist, -d.y / dist, -1.0);
+            jtj += j * j.transpose();
+            jtr += j * (dist - r);
+        }
+        if radius.is_some() {
+            // Hold r: a unit row and column for it.
+            for k in 0..3 {
+                jtj[(2, k)] = 0.0;
+                jtj[(k, 2)] = 0.0;
+            }
+            jtj[(2, 2)] = 1.0;
+            jtr[2] = 0.0;
+        }
+        let step = jtj.try_inverse()? * (-jtr);
+        c += Vector2::new(step[0], step[1]);
+        r += step[2];
+        if step.norm() < 1e-4 {
+            break;
+        }
+    }
+    let rms = (rim
+        .iter()
+        .map(|p| ((p - c).norm() - r).powi(2))
+        .sum::<f64>()
+        / rim.len() as f64)
+        .sqrt();
+    let covered = sectors(rim, c);
+    let finite = c.iter().all(|x| x.is_finite()) && r.is_finite() && r > 0.5;
+    (finite && rms <= MAX_RIM_RMS_PX && covered >= MIN_RIM_SECTORS)
+        .then_some(CircleFit { centre: c, rms })
+}
+
+/// Finds the target sphere in each frame pair, remembering where it was last seen (for the size
+/// of its image).
+#[derive(Clone, Debug)]
+pub struct TargetLocator {
+    cameras: Vec<CameraCalibration>,
+    radius: f64,
+    last: Option<Point3<f64>>,
+}
+
+impl TargetLocator {
+    /// A locator for a sphere of `radius` (m) seen by these cameras.
+    pub fn new(cameras: Vec<CameraCalibration>, radius: f64) -> Self {
+        Self {
+            cameras,
+            radius,
+            last: None,
+        }
+    }
+
+    /// The image radius (px) of the sphere at `centre` in camera `c`.
+    fn image_radius(&self, c: usize, centre: &Point3<f64>) -> Option<f64> {
+        let image = self.cameras[c].project_sphere(centre, self.radius)?;
+        Some((image.area / std::f64::consts::PI).sqrt())
+    }
+
+    /// The best circle among a camera's regions, of image radius `radius` (px) if given.
+    fn best_fit(regions: &[Region], radius: Option<f64>) -> Option<CircleFit> {
+        regions
+            .iter()
+            .filter_map(|r| fit_circle(&r.rim, radius, r.blob.centroid))
+            .min_by(|a, b| a.rms.total_cmp(&b.rms))
+    }
+
+    /// The target from each camera's orange regions (in camera order).
+    pub fn locate(&mut self, regions: &[Vec<Region>]) -> TargetObservation {
+        let n = regions.len().min(self.cameras.len());
+        // Circles fitted in each image alone: of the image size where the target was last seen,
+        // or else of any size.
+        let fits: Vec<Option<CircleFit>> = (0..n)
+            .map(|c| {
+                let expected = self.last.and_then(|p| self.image_radius(c, &p));
+                Self::best_fit(&regions[c], expected)
+            })
+            .collect();
+        // A start: both circles triangulated, or else where the target was last seen. Then the
+        // sphere's centre fitted to the free rims in both images at once, so that a short arc in
+        // one image (the arm hiding most of the sphere there) still counts.
+        let start = self.triangulate(&fits).or(self.last);
+        let joint = start.and_then(|s| self.fit_rims(&regions[..n], s));
+        let position = joint.as_ref().map(|(p, _)| *p);
+        if position.is_some() {
+            self.last = position;
+        }
+        TargetObservation {
+            position,
+            sightings: (0..regions.len())
+                .map(|c| {
+                    let (centre, rms) = match &joint {
+                        Some((p, rms)) => (
+                            self.cameras
+                                .get(c)
+                                .and_then(|cam| cam.project_sphere(p, self.radius))
+                                .map(|i| i.centre),
+                            rms.get(c).copied().flatten(),
+                        ),
+                        None => (None, None),
+                    };
+                    TargetSighting {
+                        centre,
+                        rim_rms_px: rms,
+                        regions: regions[c].len(),
+                    }
+                })
+                .collect(),
+        }
+    }
+
+    /// The sphere's centre fitted (Gauss-Newton from `start`) to the free rim of the region near
+    /// its image in each camera: each rim pixel should lie on the outline of the sphere's image.
+    /// Returns the centre and each camera's RMS rim distance (px), or `None` when the rims do not
+    /// fit a sphere of the target's size or do not pin it down in both images.
+    fn fit_rims(
+        &self,
+        regions: &[Vec<Region>],
+        start: Point3<f64>,
+    ) -> Option<(Point3<f64>, Vec<Option<f64>>)> {
+        let chosen: Vec<Option<&Region>> = regions
+            .iter()
+            .zip(&self.cameras)
+            .map(|(rs, cam)| {
+                let image = cam.project_sphere(&start, self.radius)?;
+                let reach = (image.area / std::f64::consts::PI).sqrt() + 2.0 * MERGE_GAP_PX as f64;
+                rs.iter()
+                    .map(|r| (r, (r.blob.centroid - image.centre).norm()))
+                    .filter(|(r, d)| *d <= reach && !r.rim.is_empty())
+                    .min_by(|a, b| a.1.total_cmp(&b.1))
+                    .map(|(r, _)| r)
+            })
+            .collect();
+        if chosen.iter().filter(|c| c.is_some()).count() < 2 {
+            return None;
+        }
+        let residuals = |x: &Point3<f64>| -> Option<Vec<Vec<f64>>> {
+            chosen
+                .iter()
+                .zip(&self.cameras)
+                .map(|(region, cam)| {
+                    let Some(region) = region else {
+                        return Some(Vec::new());
+                    };
+                    let image = cam.project_sphere(x, self.radius)?;
+                    // Edge pixels' centres lie half a pixel inside the outline on average.
+                    let r = (image.area / std::f64::consts::PI).sqrt() - 0.5;
+                    Some(
+                        region
+                            .rim
+                            .iter()
+                            .map(|p| (p - image.centre).norm() - r)
+                            .collect(),
+                    )
+                })
+                .collect()
+        };
+        let flat = |r: &[Vec<f64>]| -> Vec<f64> { r.iter().flatten().copied().collect() };
+        let mut x = start;
+        for _ in 0..12 {
+            let r = flat(&residuals(&x)?);
+            let h = 1e-5;
+            let mut jtj = Matrix3::zeros();
+            let mut jtr = Vector3::zeros();
+            let mut columns = Vec::with_capacity(3);
+            for k in 0..3 {
+                let mut plus = x;
+                plus[k] += h;
+                let rp = flat(&residuals(&plus)?);
+                columns.push(
+                    rp.iter()
+                        .zip(&r)
+                        .map(|(a, b)| (a - b) / h)
+                        .collect::<Vec<_>>(),
+                );
+            }
+            for i in 0..r.len() {
+                let j = Vector3::new(columns[0][i], columns[1][i], columns[2][i]);
+                jtj += j * j.transpose();
+                jtr += j * r[i];
+            }
+            let step = (jtj + Matrix3::identity() * 1e-9).try_inverse()? * (-jtr);
+            x += step;
+            if step.norm() < 1e-6 {
+                break;
+            }
+        }
+        let r = residuals(&x)?;
+        let total: usize = r.iter().map(Vec::len).sum();
+        let all = flat(&r);
+        let rms = (all.iter().map(|e| e * e).sum::<f64>() / total.max(1) as f64).sqrt();
+        // Each image's rim must cover enough of the outline to pin the centre down there.
+        let covers = chosen.iter().zip(&self.cameras).all(|(region, cam)| {
+            let Some(region) = region else { return true };
+            let Some(image) = cam.project_sphere(&x, self.radius) else {
+                return false;
+            };
+            sectors(&region.rim, image.centre) >= MIN_SECTORS_PER_IMAGE
+        });
+        let whole = chosen.iter().zip(&self.cameras).any(|(region, cam)| {
+            region.is_some_and(|region| {
+                cam.project_sphere(&x, self.radius)
+                    .is_some_and(|i| sectors(&region.rim, i.centre) >= MIN_RIM_SECTORS)
+            })
+        });
+        let finite = x.coords.iter().all(|c| c.is_finite());
+        if !(finite && total >= MIN_RIM && rms <= MAX_RIM_RMS_PX && covers && whole) {
+            return None;
+        }
+        let per_camera = r
+            .iter()
+            .map(|e| {
+                (!e.is_empty())
+                    .then(|| (e.iter().map(|v| v * v).sum::<f64>() / e.len() as f64).sqrt())
+            })
+            .collect();
+        Some((x, per_camera))
+    }
+
+    fn triangulate(&self, fits: &[Option<CircleFit>]) -> Option<Point3<f64>> {
+        let seen: Vec<(&CameraCalibration, Vector2<f64>)> = self
+            .cameras
+            .iter()
+            .zip(fits)
+            .filter_map(|(c, f)| Some((c, (*f)?.centre)))
+            .collect();
+        if seen.len() < 2 {
+            return None;
+        }
+        let rays: Vec<_> = seen.iter().map(|(c, m)| c.back_project(m)).collect();
+        let mut centre = triangulate(&rays)?;
+        // A sphere's image centre lies a little off its centre's projection (perspective); two
+        // rounds of removing that offset, as predicted at the current estimate, converge.
+        for _ in 0..2 {
+            let rays: Option<Vec<_>> = seen
+                .iter()
+                .map(|(c, m)| {
+                    let image = c.project_sphere(&centre, self.radius)?;
+                    let projected = c.project(&centre)?;
+                    Some(c.back_project(&(m - (image.centre - projected))))
+                })
+                .collect();
+            centre = triangulate(&rays?)?;
+        }
+        // Both views must agree on one sphere.
+        for (c, m) in &seen {
+            let image = c.project_sphere(&centre, self.radius)?;
+            if (image.centre - m).norm() > MAX_REPROJECTION_PX {
+                return None;
+            }
+        }
+        Some(centre)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::vision::{Blob, CameraSpec};
+
+    fn cameras() -> Vec<CameraCalibration> {
+        CameraSpec::spec_pair(800, 800)
+            .iter()
+            .map(CameraSpec::calibration)
+            .collect()
+    }
+
+    /// The region of a digitised disc (centre, radius in px), with the pixels for which
+    /// `hidden(u, v)` holds taken away, and its free rim (edge pixels not next to hidden ones).
+    fn disc_region(centre: Vector2<f64>, radius: f64, hidden: impl Fn(f64, f64) -> bool) -> Region {
+        let inside = |u: i64, v: i64| {
+            let p = Vector2::new(u as f64 + 0.5, v as f64 + 0.5);
+            (p - centre).norm() <= radius
+        };
+        let (lo_u, lo_v) = (
+            (centre.x - radius) as i64 - 2,
+            (centre.y - radius) as i64 - 2,
+        );
+        let (hi_u, hi_v) = (
+            (centre.x + radius) as i64 + 2,
+            (centre.y + radius) as i64 + 2,
+        );
+        let mut pixels = Vec::new();
+        let mut rim = Vec::new();
+        for v in lo_v..=hi_v {
+            for u in lo_u..=hi_u {
+                let (x, y) = (u as f64 + 0.5, v as f64 + 0.5);
+                if !inside(u, v) || hidden(x, y) {
+                    continue;
+                }
+                pixels.push(Vector2::new(x, y));
+                let next = [(-1, 0), (1, 0), (0, -1), (0, 1)];
+                let free = next.iter().any(|(du, dv)| !inside(u + du, v + dv));
+                let covered = next
+                    .iter()
+                    .any(|(du, dv)| hidden((u + du) as f64 + 0.5, (v + dv) as f64 + 0.5));
+                if free && !covered {
+                    rim.push(Vector2::new(x, y));
+                }
+            }
+        }
+        let n = pixels.len() as f64;
+        let mean = pixels.iter().sum::<Vector2<f64>>() / n;
+        Region {
+            blob: Blob {
+                area: pixels.len() as u64,
+                centroid: mean,
+                ..Blob::default()
+            },
+            max_radius: pixels.iter().map(|p| (p - mean).norm()).fold(0.0, f64::max),
+            rim,
+        }
+    }
+
+    /// The outline of a square (centre, half side in px), as a region whose rim is its edge.
+    fn square_region(centre: Vector2<f64>, half: f64) -> Region {
+        let mut rim = Vec::new();
+        let side = (2.0 * half) as i64;
+        for k in 0..side {
+            let t = -half + k as f64 + 0.5;
+            for p in [
+                Vector2::new(t, -half + 0.5),
+                Vector2::new(t, half - 0.5),
+                Vector2::new(-half + 0.5, t),
+                Vector2::new(half - 0.5, t),
+            ] {
+                rim.push(centre + p);
+            }
+        }
+        Region {
+            blob: Blob {
+                area: (side * side) as u64,
+                centroid: centre,
+                ..Blob::default()
+            },
+            max_radius: half * std::f64::consts::SQRT_2,
+            rim,
+        }
+    }
+
+    fn views(centre: &Point3<f64>, radius: f64) -> Vec<(Vector2<f64>, f64)> {
+        cameras()
+            .iter()
+            .map(|c| {
+                let image = c.project_sphere(centre, radius).expect("in view");
+                (image.centre, (image.area / std::f64::consts::PI).sqrt())
+            })
+            .collect()
+    }
+
+    #[test]
+    fn locates_the_sphere_whole_or_half_hidden_and_passes_over_a_box() {
+        for p in [[3.0, 0.5, 5.0], [-2.0, 4.0, 4.0], [0.5, -3.0, 5.5]] {
+            let centre = Point3::new(p[0], p[1], p[2] + 0.5);
+            for hide in [false, true] {
+                let mut locator = TargetLocator::new(cameras(), 0.25);
+                let regions: Vec<Vec<Region>> = views(&centre, 0.25)
+                    .into_iter()
+                    .map(|(c, r)| {
+                        // Half hidden: a marker covers everything right of the centre plus 1 px.
+                        let sphere = disc_region(c, r, |u, _| hide && u > c.x + 1.0);
+                        let distractor = square_region(c + Vector2::new(30.0, 0.0), r * 0.9);
+                        vec![distractor, sphere]
+                    })
+                    .collect();
+                let seen = locator.locate(&regions);
+                let found = seen.position.unwrap_or_else(|| {
+                    panic!(
+                        "hidden {hide} {p:?}: {seen:?} {:?}",
+                        regions.iter().map(|r| r[1].rim.len()).collect::<Vec<_>>()
+                    )
+                });
+                assert!(
+                    (found - centre).norm() < 0.02,
+                    "hidden {hide}: {found} vs {centre}"
+                );
+                for (s, (c, _)) in seen.sightings.iter().zip(views(&centre, 0.25)) {
+                    assert!((s.centre.expect("fitted") - c).norm() < 0.4);
+                    assert_eq!(s.regions, 2);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn a_short_arc_in_one_image_counts_with_the_other_image() {
+        let centre = Point3::new(2.0, 3.0, 5.0);
+        let v = views(&centre, 0.25);
+        let mut locator = TargetLocator::new(cameras(), 0.25);
+        // Seen whole once, 10 cm away: the locator knows roughly where and how large it is.
+        let before: Vec<Vec<Region>> = views(&(centre + Vector3::new(0.1, 0.0, 0.0)), 0.25)
+            .iter()
+            .map(|(c, r)| vec![disc_region(*c, *r, |_, _| false)])
+            .collect();
+        assert!(locator.locate(&before).position.is_some());
+        // Now camera1 sees half of it, camera2 only its left third.
+        let (c1, r1) = v[0];
+        let (c2, r2) = v[1];
+        let regions = vec![
+            vec![disc_region(c1, r1, |u, _| u > c1.x + 0.5)],
+            vec![disc_region(c2, r2, |u, _| u > c2.x - 0.35 * r2)],
+        ];
+        assert!(
+            fit_circle(&regions[1][0].rim, Some(r2), regions[1][0].blob.centroid).is_none(),
+            "camera2's arc alone is too short"
+        );
+        let found = locator.locate(&regions).position.expect("found");
+        assert!((found - centre).norm() < 0.03, "{found} vs {centre}");
+    }
+
+    #[test]
+    fn a_box_alone_a_sliver_or_one_camera_gives_no_position() {
+        let centre = Point3::new(1.0, 1.0, 5.0);
+        let v = views(&centre, 0.25);
+        let mut locator = TargetLocator::new(cameras(), 0.25);
+        let boxes: Vec<Vec<Region>> = v.iter().map(|(c, r)| vec![square_region(*c, *r)]).collect();
+        assert_eq!(locator.locate(&boxes).position, None);
+        // A sliver: only the leftmost fifth of the disc shows.
+        let slivers: Vec<Vec<Region>> = v
+            .iter()
+            .map(|(c, r)| vec![disc_region(*c, *r, |u, _| u > c.x - 0.6 * r)])
+            .collect();
+        assert_eq!(locator.locate(&slivers).position, None);
+        let one = vec![vec![disc_region(v[0].0, v[0].1, |_, _| false)], vec![]];
+        assert_eq!(locator.locate(&one).position, None);
+        assert_eq!(locator.locate(&[]).position, None);
+    }
+}

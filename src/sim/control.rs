@@ -1,0 +1,99 @@
+//! The Control stage: in scenarios that follow the target, the Jacobian controller plans the joint
+//! reference from each new vision estimate and commands the motors along it. Thin glue around
+//! [`crate::control`]; it reads the vision estimates only, never the physics state.
+
+use bevy::prelude::*;
+
+use super::arm::{JointCommand, RobotJoint};
+use super::perception::LatestEstimate;
+use super::{ActiveScenario, RobotModel, SimClock};
+use crate::PipelineStage;
+use crate::control::{ControlStep, ControllerConfig, JacobianController};
+use crate::scenario::JointMotion;
+
+/// The controller of a controlled scenario, and what it last did.
+#[derive(Resource, Debug)]
+pub struct Control {
+    /// The controller.
+    pub controller: JacobianController,
+    /// Frame time of the newest estimate planned from.
+    pub used: Option<f64>,
+    /// The newest plan.
+    pub last: Option<ControlStep>,
+    /// Seconds between two frame pairs: the control period.
+    pub period: f64,
+}
+
+/// Adds the Control stage. Needs the perception plugin for its input; without one the arm holds
+/// its start pose.
+pub struct ControlPlugin;
+
+impl Plugin for ControlPlugin {
+    fn build(&self, app: &mut App) {
+        app.add_systems(PostStartup, setup_control)
+            .add_systems(FixedUpdate, control_joints.in_set(PipelineStage::Control));
+    }
+}
+
+fn setup_control(
+    mut commands: Commands,
+    model: Res<RobotModel>,
+    scenario: Res<ActiveScenario>,
+    clock: Res<SimClock>,
+) {
+    let JointMotion::Follow { frozen } = &scenario.scenario.joints else {
+        return;
+    };
+    let robot = &model.description;
+    commands.insert_resource(Control {
+        controller: JacobianController::new(
+            robot,
+            ControllerConfig::new(robot, frozen),
+            &vec![0.0; robot.joints.len()],
+        ),
+        used: None,
+        last: None,
+        period: clock.dt * clock.steps_per_capture as f64,
+    });
+}
+
+/// Plans from a new estimate, if one came, then commands every joint along the reference for the
+/// next physics step.
+pub fn control_joints(
+    clock: Res<SimClock>,
+    latest: Option<Res<LatestEstimate>>,
+    control: Option<ResMut<Control>>,
+    mut joints: Query<(&RobotJoint, &mut JointCommand)>,
+) {
+    let Some(mut control) = control else {
+        return;
+    };
+    let now = clock.time();
+    if let Some(latest) = latest {
+        if let Some((t, position)) = latest
+            .target
+            .as_ref()
+            .and_then(|(t, seen)| Some((*t, seen.position?)))
+        {
+            control.controller.observe_target(t, position);
+        }
+        if let Some((t, estimate)) = &latest.estimate
+            && control.used.is_none_or(|used| *t > used)
+        {
+            let period = control.period;
+            let step = control.controller.plan(now, period, *t, &estimate.q);
+            control.used = Some(*t);
+            control.last = Some(step);
+        }
+    }
+    // The command is used by the next physics step, which ends one step from now.
+    let at = now + clock.dt;
+    let angles = control.controller.reference(at);
+    let rates = control.controller.reference_rate(at);
+    for (joint, mut command) in &mut joints {
+        *command = JointCommand {
+            angle: angles[joint.index],
+            rate: rates[joint.index],
+        };
+    }
+}
