@@ -13,11 +13,12 @@
 
 pub mod target;
 
-use nalgebra::{DMatrix, DVector, Point3, Vector2};
+use nalgebra::{DMatrix, DVector, Point3, Vector2, Vector3};
 
 use crate::robot::{Kinematics, RobotDescription};
-use crate::vision::camera::triangulate;
-use crate::vision::{Blob, CameraCalibration, SphereImage};
+use crate::vision::segment::MERGE_GAP_PX;
+use crate::vision::sphere::{RIM_WEIGHT, SphereView, locate_sphere, rim_residual};
+use crate::vision::{Blob, CameraCalibration, Region, SphereImage};
 
 /// How much of a marker a camera sees, from its blob's area against the area expected there.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize)]
@@ -84,8 +85,8 @@ pub struct JointEstimate {
     pub residual_px: f64,
     /// Per camera, per marker: what was seen.
     pub detections: Vec<Vec<MarkerDetection>>,
-    /// Per marker: its centre triangulated from both cameras' centroids (corrected for the sphere's
-    /// perspective), when it was seen whole in both; robot frame (m).
+    /// Per marker: its centre located from both images alone (centroids where seen whole, free
+    /// rims where partly hidden), when both cameras saw enough of it; robot frame (m).
     pub triangulated: Vec<Option<Point3<f64>>>,
     /// Marker observations the fit used (whole and partial).
     pub used: usize,
@@ -103,6 +104,45 @@ pub fn end_effector_from_images(
     let offset =
         kinematics.end_effector(&estimate.q) - kinematics.marker_centres(&estimate.q)[marker];
     Some(seen + offset)
+}
+
+/// Fewest free-rim pixels a partly hidden marker is fitted by (else its centroid counts).
+pub const MIN_RIM_PIXELS: usize = 6;
+
+/// One piece of image evidence for the fit.
+#[derive(Clone, Debug, PartialEq)]
+enum Observation {
+    /// A marker's blob centroid should be its sphere's image centre.
+    Centroid {
+        camera: usize,
+        marker: usize,
+        centroid: Vector2<f64>,
+        weight: f64,
+    },
+    /// The rays of a marker's free-rim pixels (origin, unit direction) should graze its sphere.
+    Rim {
+        camera: usize,
+        marker: usize,
+        rays: Vec<(Point3<f64>, Vector3<f64>)>,
+    },
+}
+
+impl Observation {
+    /// Residuals it adds to the fit.
+    fn residuals(&self) -> usize {
+        match self {
+            Observation::Centroid { .. } => 2,
+            Observation::Rim { rays, .. } => rays.len(),
+        }
+    }
+
+    /// Its total weight, counted as squared pixels per residual pair for the RMS residual.
+    fn weight(&self) -> f64 {
+        match self {
+            Observation::Centroid { weight, .. } => 2.0 * weight,
+            Observation::Rim { rays, .. } => RIM_WEIGHT * rays.len() as f64,
+        }
+    }
 }
 
 /// Which joints to estimate, and the value of the others.
@@ -165,8 +205,10 @@ impl JointEstimator {
     }
 
     /// Estimates the joint angles from one blob per marker per camera (in camera, then marker
-    /// order, as the segmenter returns them).
-    pub fn estimate(&mut self, blobs: &[Vec<Blob>]) -> JointEstimate {
+    /// order, as the segmenter returns them), and per camera per marker colour the colour's
+    /// regions with their free rims (may be empty: partly hidden markers then count by their
+    /// centroids, down-weighted).
+    pub fn estimate(&mut self, blobs: &[Vec<Blob>], regions: &[Vec<Vec<Region>>]) -> JointEstimate {
         // The start and the prior: the last two estimates extrapolated at a constant rate (the
         // frames come at a fixed rate), which carries a joint through moments the images cannot
         // see it, rather than freezing it there.
@@ -200,24 +242,70 @@ impl JointEstimator {
                     .collect()
             })
             .collect();
-        let observations: Vec<(usize, usize, Vector2<f64>, f64)> = detections
-            .iter()
-            .enumerate()
-            .flat_map(|(c, cam)| {
-                cam.iter().enumerate().filter_map(move |(m, d)| {
-                    let weight = match d.visibility {
-                        Visibility::Whole => 1.0,
-                        Visibility::Partial => PARTIAL_WEIGHT,
-                        Visibility::Hidden => return None,
-                    };
-                    Some((c, m, d.centroid?, weight))
-                })
-            })
-            .collect();
+        // A marker seen whole counts by its centroid. One partly hidden counts by its free rim,
+        // where its own outline is seen: each rim pixel's ray must graze the sphere. With too
+        // little rim, by its centroid, down-weighted (biased by whatever hides it).
+        let mut observations = Vec::new();
+        let mut rims: Vec<Vec<Option<Vec<Vector2<f64>>>>> =
+            vec![vec![None; self.radii.len()]; detections.len()];
+        for (c, camera) in detections.iter().enumerate() {
+            for (m, d) in camera.iter().enumerate() {
+                let Some(centroid) = d.centroid else { continue };
+                match d.visibility {
+                    Visibility::Hidden => {}
+                    Visibility::Whole => observations.push(Observation::Centroid {
+                        camera: c,
+                        marker: m,
+                        centroid,
+                        weight: 1.0,
+                    }),
+                    Visibility::Partial => {
+                        let rim = predicted[c][m].and_then(|image| {
+                            let reach = (image.area / std::f64::consts::PI).sqrt()
+                                + 2.0 * MERGE_GAP_PX as f64;
+                            regions
+                                .get(c)?
+                                .get(m)?
+                                .iter()
+                                .filter(|r| (r.blob.centroid - image.centre).norm() <= reach)
+                                .min_by(|a, b| {
+                                    let da = (a.blob.centroid - image.centre).norm();
+                                    let db = (b.blob.centroid - image.centre).norm();
+                                    da.total_cmp(&db)
+                                })
+                                .filter(|r| r.rim.len() >= MIN_RIM_PIXELS)
+                        });
+                        if let Some(region) = rim {
+                            rims[c][m] = Some(region.rim.clone());
+                        }
+                        observations.push(match rim {
+                            Some(region) => Observation::Rim {
+                                camera: c,
+                                marker: m,
+                                rays: region
+                                    .rim
+                                    .iter()
+                                    .map(|p| {
+                                        let (o, d) = self.cameras[c].back_project(p);
+                                        (o, d.into_inner())
+                                    })
+                                    .collect(),
+                            },
+                            None => Observation::Centroid {
+                                camera: c,
+                                marker: m,
+                                centroid,
+                                weight: PARTIAL_WEIGHT,
+                            },
+                        });
+                    }
+                }
+            }
+        }
 
         let (q, sigma, residual_px) = self.fit(&observations, &start);
         self.before = Some(std::mem::replace(&mut self.previous, q.clone()));
-        let triangulated = self.triangulate(&detections, &q);
+        let triangulated = self.triangulate(&detections, &rims, &q);
         JointEstimate {
             q,
             sigma,
@@ -231,7 +319,7 @@ impl JointEstimator {
     /// Levenberg-Marquardt over the estimated joints.
     fn fit(
         &self,
-        observations: &[(usize, usize, Vector2<f64>, f64)],
+        observations: &[Observation],
         start: &[f64],
     ) -> (Vec<f64>, Vec<Option<f64>>, f64) {
         let free: Vec<usize> = (0..start.len())
@@ -239,20 +327,45 @@ impl JointEstimator {
             .collect();
         let n = free.len();
         let prior = self.config.prior_weight.sqrt();
+        let rim_weight = RIM_WEIGHT.sqrt();
+        let image_residuals: usize = observations.iter().map(Observation::residuals).sum();
         let residuals = |q: &[f64]| -> DVector<f64> {
             let pred = self.predict(q);
-            let mut r = Vec::with_capacity(observations.len() * 2 + n);
-            for &(c, m, centroid, weight) in observations {
-                let w = weight.sqrt();
-                match pred[c][m] {
-                    Some(image) => {
-                        r.push(w * (centroid.x - image.centre.x));
-                        r.push(w * (centroid.y - image.centre.y));
+            let centres = self.kinematics.marker_centres(q);
+            let mut r = Vec::with_capacity(image_residuals + n);
+            for observation in observations {
+                match observation {
+                    &Observation::Centroid {
+                        camera,
+                        marker,
+                        centroid,
+                        weight,
+                    } => {
+                        let w = weight.sqrt();
+                        match pred[camera][marker] {
+                            Some(image) => {
+                                r.push(w * (centroid.x - image.centre.x));
+                                r.push(w * (centroid.y - image.centre.y));
+                            }
+                            // Behind the camera: a large, smooth penalty.
+                            None => {
+                                r.push(1e3);
+                                r.push(1e3);
+                            }
+                        }
                     }
-                    // Behind the camera: a large, smooth penalty.
-                    None => {
-                        r.push(1e3);
-                        r.push(1e3);
+                    Observation::Rim {
+                        camera,
+                        marker,
+                        rays,
+                    } => {
+                        // Each rim pixel's ray grazes the sphere.
+                        let centre = centres[*marker];
+                        let radius = self.radii[*marker];
+                        let f = self.cameras[*camera].fx;
+                        for (o, d) in rays {
+                            r.push(rim_weight * rim_residual(o, d, &centre, radius, f));
+                        }
                     }
                 }
             }
@@ -314,8 +427,8 @@ impl JointEstimator {
                 break;
             }
         }
-        let m: f64 = observations.iter().map(|o| 2.0 * o.3).sum();
-        let image_cost: f64 = r.iter().take(observations.len() * 2).map(|x| x * x).sum();
+        let m: f64 = observations.iter().map(Observation::weight).sum();
+        let image_cost: f64 = r.iter().take(image_residuals).map(|x| x * x).sum();
         let residual_px = (image_cost / m.max(1e-9)).sqrt();
         // Covariance ~ s^2 (J^T J)^-1, with s the RMS residual (at least a quarter pixel).
         let jtj = jacobian.transpose() * &jacobian;
@@ -331,32 +444,28 @@ impl JointEstimator {
         (q, sigma, residual_px)
     }
 
-    /// Each marker seen whole by both cameras, triangulated from its centroids after removing the
-    /// offset between a sphere's image centre and its centre's projection (taken from the fit).
+    /// Each marker located in 3D from both images alone (see [`locate_sphere`]): by its centroid
+    /// where a camera saw it whole, by its free rim where it was partly hidden. The fitted pose
+    /// only gives the search its start.
     fn triangulate(
         &self,
         detections: &[Vec<MarkerDetection>],
+        rims: &[Vec<Option<Vec<Vector2<f64>>>>],
         q: &[f64],
     ) -> Vec<Option<Point3<f64>>> {
         let centres = self.kinematics.marker_centres(q);
         (0..self.radii.len())
             .map(|m| {
-                let rays: Vec<_> = self
-                    .cameras
+                let views: Vec<Option<SphereView>> = detections
                     .iter()
-                    .zip(detections)
-                    .filter_map(|(cam, det)| {
-                        let d = det[m];
-                        if d.visibility != Visibility::Whole {
-                            return None;
-                        }
-                        let centroid = d.centroid?;
-                        let image = cam.project_sphere(&centres[m], self.radii[m])?;
-                        let projected = cam.project(&centres[m])?;
-                        Some(cam.back_project(&(centroid - (image.centre - projected))))
+                    .zip(rims)
+                    .map(|(det, rim)| match det[m].visibility {
+                        Visibility::Whole => det[m].centroid.map(SphereView::Centre),
+                        Visibility::Partial => rim[m].clone().map(SphereView::Rim),
+                        Visibility::Hidden => None,
                     })
                     .collect();
-                (rays.len() >= 2).then(|| triangulate(&rays)).flatten()
+                locate_sphere(&self.cameras, &views, self.radii[m], centres[m]).map(|(p, _)| p)
             })
             .collect()
     }
@@ -428,7 +537,7 @@ mod tests {
                 std::f64::consts::FRAC_PI_2 * (std::f64::consts::PI * t / 20.0).sin(),
                 std::f64::consts::FRAC_PI_2 * (std::f64::consts::PI * t / 18.0).sin(),
             ];
-            let e = est.estimate(&ideal_blobs(&k, &cameras, &radii, &q));
+            let e = est.estimate(&ideal_blobs(&k, &cameras, &radii, &q), &[]);
             for (j, (a, b)) in e.q.iter().zip(&q).enumerate().skip(1) {
                 assert!((a - b).abs() < 1e-3, "t {t}: joint {}: {a} vs {b}", j + 1);
             }
@@ -440,6 +549,53 @@ mod tests {
                 assert!((p.unwrap() - truth).norm() < 1e-3, "marker {m}");
             }
         }
+    }
+
+    #[test]
+    fn a_half_hidden_marker_counts_by_its_rim() {
+        // The red marker (the end effector's) half hidden in camera1: its centroid is biased by a
+        // third of its radius. By its rim, the estimate stays on the truth.
+        let q = [0.0, 0.4, -0.5, 0.9];
+        let run = |use_rim: bool| {
+            let (mut est, k, cameras, radii) = estimator([false, true, true, true]);
+            // Start from the truth, as if tracking already.
+            est.previous = q.to_vec();
+            let mut blobs = ideal_blobs(&k, &cameras, &radii, &q);
+            let centres = k.marker_centres(&q);
+            let red = 3;
+            let image = cameras[0]
+                .project_sphere(&centres[red], radii[red])
+                .unwrap();
+            let r_px = (image.area / std::f64::consts::PI).sqrt();
+            blobs[0][red].area = (image.area * 0.5) as u64;
+            blobs[0][red].centroid = image.centre + Vector2::new(-0.42 * r_px, 0.0);
+            let mut regions = vec![vec![Vec::new(); 4]; 2];
+            if use_rim {
+                regions[0][red] = vec![Region {
+                    blob: blobs[0][red],
+                    max_radius: r_px,
+                    rim: crate::vision::sphere::outline(
+                        &cameras[0],
+                        &centres[red],
+                        radii[red],
+                        (1.7, 4.6),
+                    ),
+                }];
+            }
+            let e = est.estimate(&blobs, &regions);
+            assert_eq!(e.detections[0][red].visibility, Visibility::Partial);
+            e.q.iter()
+                .zip(&q)
+                .map(|(a, b)| (a - b).abs())
+                .fold(0.0, f64::max)
+        };
+        let by_rim = run(true);
+        let by_centroid = run(false);
+        assert!(by_rim < 2e-3, "by rim: {by_rim} rad");
+        assert!(
+            by_centroid > 2.0 * by_rim,
+            "by centroid {by_centroid} vs rim {by_rim}"
+        );
     }
 
     #[test]
@@ -467,7 +623,7 @@ mod tests {
                         .collect()
                 })
                 .collect();
-            let e = est.estimate(&blobs);
+            let e = est.estimate(&blobs, &[]);
             let limits = Kinematics::new(&RobotDescription::default_robot()).limits();
             for (a, (lo, hi)) in e.q.iter().zip(limits) {
                 assert!(a.is_finite() && *a >= lo && *a <= hi, "{a}");

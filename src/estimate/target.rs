@@ -13,23 +13,11 @@ use nalgebra::{Matrix3, Point3, Vector2, Vector3};
 
 use crate::vision::camera::triangulate;
 use crate::vision::segment::MERGE_GAP_PX;
+use crate::vision::sphere::{
+    MAX_REPROJECTION_PX, MAX_RIM_RMS_PX, MIN_RIM, MIN_RIM_SECTORS, SphereView, locate_sphere,
+    sectors,
+};
 use crate::vision::{CameraCalibration, Region};
-
-/// Fewest free-rim pixels a circle is fitted to.
-pub const MIN_RIM: usize = 8;
-/// Largest RMS distance (px) of the rim from the fitted circle: a sphere's outline stays within a
-/// few tenths of a pixel of it, a box's corners stand off by a pixel and more.
-pub const MAX_RIM_RMS_PX: f64 = 0.6;
-/// Fewest of [`RIM_SECTORS`] sectors around the centre that the rim must reach into: a short arc
-/// does not pin the centre down.
-pub const MIN_RIM_SECTORS: usize = 6;
-/// Sectors (of equal angle) the rim's coverage is counted in.
-pub const RIM_SECTORS: usize = 16;
-/// In the joint fit of both images, fewest sectors each image's rim must reach into (one image
-/// must still reach [`MIN_RIM_SECTORS`]).
-pub const MIN_SECTORS_PER_IMAGE: usize = 3;
-/// Largest distance (px) between a fitted centre and the triangulated sphere's image centre.
-pub const MAX_REPROJECTION_PX: f64 = 1.5;
 
 /// What one camera made of the target.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -56,18 +44,6 @@ pub struct TargetObservation {
 struct CircleFit {
     centre: Vector2<f64>,
     rms: f64,
-}
-
-/// How many of [`RIM_SECTORS`] equal sectors around `centre` the rim pixels reach into.
-fn sectors(rim: &[Vector2<f64>], centre: Vector2<f64>) -> usize {
-    let mut hit = [false; RIM_SECTORS];
-    for p in rim {
-        let d = p - centre;
-        let a = d.y.atan2(d.x) + std::f64::consts::PI;
-        let k = ((a / std::f64::consts::TAU) * RIM_SECTORS as f64) as usize;
-        hit[k.min(RIM_SECTORS - 1)] = true;
-    }
-    hit.iter().filter(|h| **h).count()
 }
 
 /// Fits a circle to rim pixel centres by Gauss-Newton from `start`: of radius `radius` (px) when
@@ -200,16 +176,14 @@ impl TargetLocator {
         }
     }
 
-    /// The sphere's centre fitted (Gauss-Newton from `start`) to the free rim of the region near
-    /// its image in each camera: each rim pixel should lie on the outline of the sphere's image.
-    /// Returns the centre and each camera's RMS rim distance (px), or `None` when the rims do not
-    /// fit a sphere of the target's size or do not pin it down in both images.
+    /// The sphere's centre fitted (from `start`) to the free rim of the region near its image in
+    /// each camera (see [`locate_sphere`]), with each camera's RMS rim distance (px).
     fn fit_rims(
         &self,
         regions: &[Vec<Region>],
         start: Point3<f64>,
     ) -> Option<(Point3<f64>, Vec<Option<f64>>)> {
-        let chosen: Vec<Option<&Region>> = regions
+        let views: Vec<Option<SphereView>> = regions
             .iter()
             .zip(&self.cameras)
             .map(|(rs, cam)| {
@@ -219,93 +193,10 @@ impl TargetLocator {
                     .map(|r| (r, (r.blob.centroid - image.centre).norm()))
                     .filter(|(r, d)| *d <= reach && !r.rim.is_empty())
                     .min_by(|a, b| a.1.total_cmp(&b.1))
-                    .map(|(r, _)| r)
+                    .map(|(r, _)| SphereView::Rim(r.rim.clone()))
             })
             .collect();
-        if chosen.iter().filter(|c| c.is_some()).count() < 2 {
-            return None;
-        }
-        let residuals = |x: &Point3<f64>| -> Option<Vec<Vec<f64>>> {
-            chosen
-                .iter()
-                .zip(&self.cameras)
-                .map(|(region, cam)| {
-                    let Some(region) = region else {
-                        return Some(Vec::new());
-                    };
-                    let image = cam.project_sphere(x, self.radius)?;
-                    // Edge pixels' centres lie half a pixel inside the outline on average.
-                    let r = (image.area / std::f64::consts::PI).sqrt() - 0.5;
-                    Some(
-                        region
-                            .rim
-                            .iter()
-                            .map(|p| (p - image.centre).norm() - r)
-                            .collect(),
-                    )
-                })
-                .collect()
-        };
-        let flat = |r: &[Vec<f64>]| -> Vec<f64> { r.iter().flatten().copied().collect() };
-        let mut x = start;
-        for _ in 0..12 {
-            let r = flat(&residuals(&x)?);
-            let h = 1e-5;
-            let mut jtj = Matrix3::zeros();
-            let mut jtr = Vector3::zeros();
-            let mut columns = Vec::with_capacity(3);
-            for k in 0..3 {
-                let mut plus = x;
-                plus[k] += h;
-                let rp = flat(&residuals(&plus)?);
-                columns.push(
-                    rp.iter()
-                        .zip(&r)
-                        .map(|(a, b)| (a - b) / h)
-                        .collect::<Vec<_>>(),
-                );
-            }
-            for i in 0..r.len() {
-                let j = Vector3::new(columns[0][i], columns[1][i], columns[2][i]);
-                jtj += j * j.transpose();
-                jtr += j * r[i];
-            }
-            let step = (jtj + Matrix3::identity() * 1e-9).try_inverse()? * (-jtr);
-            x += step;
-            if step.norm() < 1e-6 {
-                break;
-            }
-        }
-        let r = residuals(&x)?;
-        let total: usize = r.iter().map(Vec::len).sum();
-        let all = flat(&r);
-        let rms = (all.iter().map(|e| e * e).sum::<f64>() / total.max(1) as f64).sqrt();
-        // Each image's rim must cover enough of the outline to pin the centre down there.
-        let covers = chosen.iter().zip(&self.cameras).all(|(region, cam)| {
-            let Some(region) = region else { return true };
-            let Some(image) = cam.project_sphere(&x, self.radius) else {
-                return false;
-            };
-            sectors(&region.rim, image.centre) >= MIN_SECTORS_PER_IMAGE
-        });
-        let whole = chosen.iter().zip(&self.cameras).any(|(region, cam)| {
-            region.is_some_and(|region| {
-                cam.project_sphere(&x, self.radius)
-                    .is_some_and(|i| sectors(&region.rim, i.centre) >= MIN_RIM_SECTORS)
-            })
-        });
-        let finite = x.coords.iter().all(|c| c.is_finite());
-        if !(finite && total >= MIN_RIM && rms <= MAX_RIM_RMS_PX && covers && whole) {
-            return None;
-        }
-        let per_camera = r
-            .iter()
-            .map(|e| {
-                (!e.is_empty())
-                    .then(|| (e.iter().map(|v| v * v).sum::<f64>() / e.len() as f64).sqrt())
-            })
-            .collect();
-        Some((x, per_camera))
+        locate_sphere(&self.cameras, &views, self.radius, start)
     }
 
     fn triangulate(&self, fits: &[Option<CircleFit>]) -> Option<Point3<f64>> {

@@ -35,8 +35,8 @@ pub struct SegmentedPair {
     pub time: f64,
     /// Per camera, one blob per palette colour (markers, then the target's colour).
     pub blobs: Vec<Vec<Blob>>,
-    /// Per camera, the connected regions of the target's colour (empty without a target).
-    pub target_regions: Vec<Vec<Region>>,
+    /// Per camera, per palette colour: its regions, with their free rims.
+    pub regions: Vec<Vec<Vec<Region>>>,
 }
 
 /// The frame pairs segmented this step.
@@ -135,24 +135,23 @@ pub fn segment_frames(
     for pair in &frames.pairs {
         let segmented_pair: Result<SegmentedPair, _> = (|| {
             let mut blobs = Vec::with_capacity(pair.len());
-            let mut target_regions = Vec::with_capacity(pair.len());
+            let mut regions = Vec::with_capacity(pair.len());
             for f in pair {
                 let b = segmenter.segment(&f.rgba, f.width, f.height)?;
-                if let Some((colour, _)) = &perception.target {
-                    target_regions.push(segmenter.regions(
-                        &f.rgba,
-                        f.width,
-                        f.height,
-                        *colour,
-                        &b[*colour],
-                    )?);
-                }
+                regions.push(
+                    b.iter()
+                        .enumerate()
+                        .map(|(colour, blob)| {
+                            segmenter.regions(&f.rgba, f.width, f.height, colour, blob)
+                        })
+                        .collect::<Result<Vec<_>, _>>()?,
+                );
                 blobs.push(b);
             }
             Ok::<_, crate::vision::segment::SegmentError>(SegmentedPair {
                 time: pair[0].time,
                 blobs,
-                target_regions,
+                regions,
             })
         })();
         match segmented_pair {
@@ -177,11 +176,15 @@ pub fn estimate_joints(
         return;
     };
     for pair in &segmented.pairs {
-        let estimate = perception.estimator.estimate(&pair.blobs);
-        let target = perception
-            .target
-            .as_mut()
-            .map(|(_, locator)| locator.locate(&pair.target_regions));
+        let estimate = perception.estimator.estimate(&pair.blobs, &pair.regions);
+        let target = perception.target.as_mut().map(|(colour, locator)| {
+            let regions: Vec<Vec<Region>> = pair
+                .regions
+                .iter()
+                .map(|camera| camera.get(*colour).cloned().unwrap_or_default())
+                .collect();
+            locator.locate(&regions)
+        });
         record.attach_estimate(pair.time, &estimate, target.as_ref());
         latest.estimate = Some((pair.time, estimate));
         latest.processed += 1;

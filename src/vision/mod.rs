@@ -2,6 +2,7 @@
 
 pub mod camera;
 pub mod segment;
+pub mod sphere;
 
 pub use camera::{CameraCalibration, CameraSpec, SphereImage};
 pub use segment::{Blob, PaletteColour, Region, SegmentOptions, Segmenter};

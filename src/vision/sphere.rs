@@ -1,0 +1,290 @@
+//! A sphere of known radius located in 3D from what each camera saw of it: its image centre where
+//! it was seen whole, or the free rim of its region (the part of its outline next to background)
+//! where something hid part of it. Each rim pixel's ray must graze the sphere, which holds exactly
+//! under perspective, off the optical axis too; an image centre must be the sphere's image centre.
+//!
+//! Pure maths, no Bevy.
+
+use nalgebra::{Matrix3, Point3, Vector2, Vector3};
+
+use super::CameraCalibration;
+
+/// Sectors (of equal angle) a rim's coverage of an outline is counted in.
+pub const RIM_SECTORS: usize = 16;
+/// Fewest sectors a rim must reach into to count at all: a shorter arc hardly constrains.
+pub const MIN_SECTORS_PER_IMAGE: usize = 3;
+/// Fewest sectors the best view's rim must reach into, unless some view is a whole image centre.
+pub const MIN_RIM_SECTORS: usize = 6;
+/// Fewest rim pixels, over all views.
+pub const MIN_RIM: usize = 8;
+/// Largest RMS distance (px) of a view's rim from the fitted outline: a sphere's outline stays
+/// within a few tenths of a pixel of it, a box's corners stand off by a pixel and more.
+pub const MAX_RIM_RMS_PX: f64 = 0.6;
+/// Largest distance (px) between an image centre seen and the fitted sphere's image centre.
+pub const MAX_REPROJECTION_PX: f64 = 1.5;
+/// Weight of one rim pixel, relative to one coordinate of a whole image centre: a rim pixel is
+/// known to about 0.3 px, a whole sphere's centroid to about 0.1 px.
+pub const RIM_WEIGHT: f64 = 0.1;
+
+/// What one camera saw of a sphere.
+#[derive(Clone, Debug, PartialEq)]
+pub enum SphereView {
+    /// Seen whole: its image centre (px).
+    Centre(Vector2<f64>),
+    /// Partly hidden: the centres (px) of its free-rim pixels.
+    Rim(Vec<Vector2<f64>>),
+}
+
+/// How many of [`RIM_SECTORS`] equal sectors around `centre` the rim pixels reach into.
+pub fn sectors(rim: &[Vector2<f64>], centre: Vector2<f64>) -> usize {
+    let mut hit = [false; RIM_SECTORS];
+    for p in rim {
+        let d = p - centre;
+        let a = d.y.atan2(d.x) + std::f64::consts::PI;
+        let k = ((a / std::f64::consts::TAU) * RIM_SECTORS as f64) as usize;
+        hit[k.min(RIM_SECTORS - 1)] = true;
+    }
+    hit.iter().filter(|h| **h).count()
+}
+
+/// The rim residual (px) of one pixel's ray (origin `o`, unit direction `d`) for a sphere at
+/// `centre` of `radius`: the ray's distance from the centre less the radius, in pixels at the
+/// sphere's depth, plus half a pixel (rim pixel centres lie that far inside the outline on
+/// average).
+pub fn rim_residual(
+    o: &Point3<f64>,
+    d: &Vector3<f64>,
+    centre: &Point3<f64>,
+    radius: f64,
+    focal: f64,
+) -> f64 {
+    let v = centre - o;
+    let depth = v.dot(d).max(1e-6);
+    (v.cross(d).norm() - radius) * focal / depth + 0.5
+}
+
+/// The centre of a sphere of `radius` (m) from each camera's view of it (`None`: not seen), by
+/// Gauss-Newton from `start`. Returns the centre and each view's RMS residual (px), or `None` when
+/// fewer than two cameras saw it, or the views do not fit one sphere of that size, or the rims are
+/// too short to pin it down.
+pub fn locate_sphere(
+    cameras: &[CameraCalibration],
+    views: &[Option<SphereView>],
+    radius: f64,
+    start: Point3<f64>,
+) -> Option<(Point3<f64>, Vec<Option<f64>>)> {
+    let seen: Vec<(
+        &CameraCalibration,
+        &SphereView,
+        Vec<(Point3<f64>, Vector3<f64>)>,
+    )> = cameras
+        .iter()
+        .zip(views)
+        .filter_map(|(camera, view)| {
+            let view = view.as_ref()?;
+            let rays = match view {
+                SphereView::Centre(_) => Vec::new(),
+                SphereView::Rim(rim) => rim
+                    .iter()
+                    .map(|p| {
+                        let (o, d) = camera.back_project(p);
+                        (o, d.into_inner())
+                    })
+                    .collect(),
+            };
+            Some((camera, view, rays))
+        })
+        .collect();
+    if seen.len() < 2 {
+        return None;
+    }
+    let rim_weight = RIM_WEIGHT.sqrt();
+    // Per view, its residuals (px), weighted.
+    let residuals = |x: &Point3<f64>| -> Option<Vec<Vec<f64>>> {
+        seen.iter()
+            .map(|(camera, view, rays)| match view {
+                SphereView::Centre(c) => {
+                    let image = camera.project_sphere(x, radius)?;
+                    Some(vec![c.x - image.centre.x, c.y - image.centre.y])
+                }
+                SphereView::Rim(_) => Some(
+                    rays.iter()
+                        .map(|(o, d)| rim_weight * rim_residual(o, d, x, radius, camera.fx))
+                        .collect(),
+                ),
+            })
+            .collect()
+    };
+    let flat = |r: &[Vec<f64>]| -> Vec<f64> { r.iter().flatten().copied().collect() };
+    let mut x = start;
+    for _ in 0..15 {
+        let r = flat(&residuals(&x)?);
+        let h = 1e-6;
+        let mut columns = Vec::with_capacity(3);
+        for k in 0..3 {
+            let mut plus = x;
+            plus[k] += h;
+            let rp = flat(&residuals(&plus)?);
+            columns.push(
+                rp.iter()
+                    .zip(&r)
+                    .map(|(a, b)| (a - b) / h)
+                    .collect::<Vec<_>>(),
+            );
+        }
+        let mut jtj = Matrix3::identity() * 1e-9;
+        let mut jtr = Vector3::zeros();
+        for i in 0..r.len() {
+            let j = Vector3::new(columns[0][i], columns[1][i], columns[2][i]);
+            jtj += j * j.transpose();
+            jtr += j * r[i];
+        }
+        let step = jtj.try_inverse()? * (-jtr);
+        x += step;
+        if !x.coords.iter().all(|c| c.is_finite()) {
+            return None;
+        }
+        if step.norm() < 1e-7 {
+            break;
+        }
+    }
+    let r = residuals(&x)?;
+    let mut rim_pixels = 0;
+    let mut best_sectors = 0;
+    let mut any_centre = false;
+    let mut per_view = Vec::with_capacity(r.len());
+    for ((camera, view, _), residual) in seen.iter().zip(&r) {
+        match view {
+            SphereView::Centre(_) => {
+                any_centre = true;
+                let distance = (residual[0].powi(2) + residual[1].powi(2)).sqrt();
+                if distance > MAX_REPROJECTION_PX {
+                    return None;
+                }
+                per_view.push(distance);
+            }
+            SphereView::Rim(rim) => {
+                let image = camera.project_sphere(&x, radius)?;
+                let covered = sectors(rim, image.centre);
+                let rms = (residual.iter().map(|e| e * e).sum::<f64>()
+                    / (RIM_WEIGHT * residual.len().max(1) as f64))
+                    .sqrt();
+                if covered < MIN_SECTORS_PER_IMAGE || rms > MAX_RIM_RMS_PX {
+                    return None;
+                }
+                rim_pixels += rim.len();
+                best_sectors = best_sectors.max(covered);
+                per_view.push(rms);
+            }
+        }
+    }
+    if !any_centre && (rim_pixels < MIN_RIM || best_sectors < MIN_RIM_SECTORS) {
+        return None;
+    }
+    // Report per camera, in camera order.
+    let mut out = vec![None; views.len()];
+    let mut k = 0;
+    for (i, v) in views.iter().enumerate() {
+        if v.is_some() && i < cameras.len() {
+            out[i] = Some(per_view[k]);
+            k += 1;
+        }
+    }
+    Some((x, out))
+}
+
+#[cfg(test)]
+/// The exact outline of a sphere's image over outline angles `from..to` (rad), as rim pixel
+/// centres half a pixel inside it.
+pub(crate) fn outline(
+    camera: &CameraCalibration,
+    centre: &Point3<f64>,
+    radius: f64,
+    (from, to): (f64, f64),
+) -> Vec<Vector2<f64>> {
+    let v = centre - camera.position;
+    let axis = v.normalize();
+    let e1 = axis.cross(&Vector3::z()).normalize();
+    let e2 = axis.cross(&e1);
+    let sin_a = radius / v.norm();
+    let cos_a = (1.0 - sin_a * sin_a).sqrt();
+    let image = camera.project_sphere(centre, radius).expect("in view");
+    (0..60)
+        .map(|k| {
+            let t = from + (to - from) * k as f64 / 59.0;
+            let d = axis * cos_a + (e1 * t.cos() + e2 * t.sin()) * sin_a;
+            let p = camera
+                .project(&(camera.position + d * 10.0))
+                .expect("in view");
+            p - (p - image.centre).normalize() * 0.5
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::vision::CameraSpec;
+
+    fn cameras() -> Vec<CameraCalibration> {
+        CameraSpec::spec_pair(800, 800)
+            .iter()
+            .map(CameraSpec::calibration)
+            .collect()
+    }
+
+    #[test]
+    fn locates_a_sphere_from_a_centre_and_a_short_arc() {
+        let cams = cameras();
+        let centre = Point3::new(1.5, -2.0, 7.0);
+        for radius in [0.25, 0.6] {
+            let whole = cams[0].project_sphere(&centre, radius).unwrap().centre;
+            let arc = outline(&cams[1], &centre, radius, (0.3, 1.6));
+            let views = vec![Some(SphereView::Centre(whole)), Some(SphereView::Rim(arc))];
+            let start = centre + Vector3::new(0.3, -0.2, 0.1);
+            let (found, residuals) = locate_sphere(&cams, &views, radius, start).expect("found");
+            assert!((found - centre).norm() < 1e-3, "{found} vs {centre}");
+            assert!(residuals.iter().all(|r| r.expect("both seen") < 0.05));
+            // Both views as rims, half each.
+            let views = vec![
+                Some(SphereView::Rim(outline(
+                    &cams[0],
+                    &centre,
+                    radius,
+                    (0.0, 3.2),
+                ))),
+                Some(SphereView::Rim(outline(
+                    &cams[1],
+                    &centre,
+                    radius,
+                    (2.0, 5.0),
+                ))),
+            ];
+            let (found, _) = locate_sphere(&cams, &views, radius, start).expect("found");
+            assert!((found - centre).norm() < 1e-3, "{found} vs {centre}");
+        }
+    }
+
+    #[test]
+    fn one_view_a_wrong_size_or_slivers_locate_nothing() {
+        let cams = cameras();
+        let centre = Point3::new(1.5, -2.0, 7.0);
+        let start = centre + Vector3::new(0.1, 0.1, 0.1);
+        let whole = cams[0].project_sphere(&centre, 0.4).unwrap().centre;
+        assert!(
+            locate_sphere(&cams, &[Some(SphereView::Centre(whole)), None], 0.4, start).is_none()
+        );
+        // Rims of a sphere twice the size do not fit.
+        let views = vec![
+            Some(SphereView::Rim(outline(&cams[0], &centre, 0.8, (0.0, 3.2)))),
+            Some(SphereView::Rim(outline(&cams[1], &centre, 0.8, (2.0, 5.0)))),
+        ];
+        assert!(locate_sphere(&cams, &views, 0.4, start).is_none());
+        // Two slivers (a tenth of the outline each) are too little.
+        let views = vec![
+            Some(SphereView::Rim(outline(&cams[0], &centre, 0.4, (0.0, 0.6)))),
+            Some(SphereView::Rim(outline(&cams[1], &centre, 0.4, (2.0, 2.6)))),
+        ];
+        assert!(locate_sphere(&cams, &views, 0.4, start).is_none());
+    }
+}
