@@ -36,10 +36,20 @@ pub struct RecordRow {
 pub struct RunRecord {
     /// Rows in time order.
     pub rows: Vec<RecordRow>,
+    /// Keep only this many of the newest rows (interactive front ends, which run without end);
+    /// `None` keeps every row (headless runs, which report on all of them).
+    pub limit: Option<usize>,
 }
 
 impl RunRecord {
-    /// The row of time `time`, if recorded.
+    /// The row of time `time`, if recorded (and still kept).
+    pub fn row(&self, time: f64) -> Option<&RecordRow> {
+        self.rows
+            .iter()
+            .rev()
+            .find(|r| (r.time - time).abs() < 1e-9)
+    }
+
     fn row_at(&mut self, time: f64) -> Option<&mut RecordRow> {
         self.rows
             .iter_mut()
@@ -107,4 +117,10 @@ pub fn record_row(
         target_seen: None,
         control: control.and_then(|c| c.last.clone()),
     });
+    if let Some(limit) = record.limit
+        && record.rows.len() > limit
+    {
+        let excess = record.rows.len() - limit;
+        record.rows.drain(..excess);
+    }
 }

@@ -15,6 +15,7 @@ use crate::sim::capture::{CameraRig, CaptureCamera};
 use crate::sim::frame::{robot_to_bevy_point, robot_to_bevy_vector};
 use crate::sim::light::LightPlugin;
 use crate::sim::perception::{LatestEstimate, PerceptionPlugin};
+use crate::sim::record::RunRecord;
 use crate::sim::visuals::SceneVisualsPlugin;
 use crate::sim::{ActiveScenario, RobotModel, SimClock, SimulationPlugin};
 use crate::vision::CameraSpec;
@@ -41,7 +42,12 @@ pub fn window_app(robot: RobotDescription, scenario: Scenario) -> App {
         SimulationPlugin { robot, scenario },
         SceneVisualsPlugin,
         ViewerPlugin,
-    ));
+    ))
+    // A window runs without end: keep the last minute of rows (at 30 frame pairs per second).
+    .insert_resource(RunRecord {
+        rows: Vec::new(),
+        limit: Some(1800),
+    });
     app
 }
 
@@ -202,9 +208,12 @@ pub fn readout_text(
     model: &RobotModel,
     joints: &[(RobotJoint, JointCommand, JointState)],
     latest: Option<&LatestEstimate>,
+    record: &RunRecord,
     paused: bool,
 ) -> String {
     let estimate = latest.and_then(|l| l.estimate.as_ref());
+    // The truth at the estimate's frames' time, for its error (frames arrive a little later).
+    let truth_then = estimate.and_then(|(t, _)| record.row(*t));
     let mut text = format!(
         "{}  t = {:.2} s{}\n{}\n\njoint    command    true  estimate   error\n",
         scenario.scenario.name,
@@ -218,14 +227,12 @@ pub fn readout_text(
             "{:<8} {:>+8.3}  {:>+8.3}",
             model.description.joints[i].name, command.angle, state.angle
         ));
-        // The estimate is of frames taken a little earlier; its error is against the truth then,
-        // which the readout approximates by the truth now.
+        // The estimate is of frames taken a little earlier; its error is against the truth then.
         if let Some((_, e)) = estimate {
-            text.push_str(&format!(
-                "  {:>+8.3}  {:>+7.3}",
-                e.q[i],
-                e.q[i] - state.angle
-            ));
+            text.push_str(&format!("  {:>+8.3}", e.q[i]));
+            if let Some(row) = truth_then {
+                text.push_str(&format!("  {:>+7.3}", e.q[i] - row.truth[i]));
+            }
         }
         text.push('\n');
     }
@@ -265,7 +272,7 @@ pub fn joint_rows(
 fn update_readout(
     (clock, scenario, model): (Res<SimClock>, Res<ActiveScenario>, Res<RobotModel>),
     joints: Query<(&RobotJoint, &JointCommand, &JointState)>,
-    latest: Option<Res<LatestEstimate>>,
+    (latest, record): (Option<Res<LatestEstimate>>, Res<RunRecord>),
     time: Res<Time<Virtual>>,
     mut readout: Query<&mut Text, With<Readout>>,
 ) {
@@ -275,6 +282,7 @@ fn update_readout(
         &model,
         &joint_rows(&joints),
         latest.as_deref(),
+        &record,
         time.is_paused(),
     );
     for mut t in &mut readout {

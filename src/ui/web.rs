@@ -171,7 +171,10 @@ fn draw_camera_images(mut latest: ResMut<LatestPair>) {
 fn write_readout(
     (clock, scenario, model): (Res<SimClock>, Res<ActiveScenario>, Res<RobotModel>),
     joints: Query<(&RobotJoint, &JointCommand, &JointState)>,
-    latest: Option<Res<LatestEstimate>>,
+    (latest, record): (
+        Option<Res<LatestEstimate>>,
+        Res<crate::sim::record::RunRecord>,
+    ),
     time: Res<Time<Virtual>>,
 ) {
     let text = super::readout_text(
@@ -180,6 +183,7 @@ fn write_readout(
         &model,
         &super::joint_rows(&joints),
         latest.as_deref(),
+        &record,
         time.is_paused(),
     );
     if let Some(readout) = web_sys::window()

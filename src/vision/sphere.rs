@@ -26,6 +26,9 @@ pub const MAX_REPROJECTION_PX: f64 = 1.5;
 /// known to about 0.3 px, a whole sphere's centroid to about 0.1 px.
 pub const RIM_WEIGHT: f64 = 0.1;
 
+/// A pixel's ray: origin and unit direction, robot frame.
+type Ray = (Point3<f64>, Vector3<f64>);
+
 /// What one camera saw of a sphere.
 #[derive(Clone, Debug, PartialEq)]
 pub enum SphereView {
@@ -73,11 +76,7 @@ pub fn locate_sphere(
     radius: f64,
     start: Point3<f64>,
 ) -> Option<(Point3<f64>, Vec<Option<f64>>)> {
-    let seen: Vec<(
-        &CameraCalibration,
-        &SphereView,
-        Vec<(Point3<f64>, Vector3<f64>)>,
-    )> = cameras
+    let seen: Vec<(&CameraCalibration, &SphereView, Vec<Ray>)> = cameras
         .iter()
         .zip(views)
         .filter_map(|(camera, view)| {
