@@ -257,6 +257,18 @@ impl JacobianController {
         }
     }
 
+    /// Takes a line of sight the target was seen on by one camera at time `t` (origin, unit
+    /// direction): the point on it nearest the target's predicted position counts as seen, so the
+    /// two directions across the line are corrected and the depth along it is the prediction's.
+    pub fn observe_target_ray(&mut self, t: f64, origin: Point3<f64>, direction: Vector3<f64>) {
+        let Some(predicted) = self.target.predict(t) else {
+            return;
+        };
+        let d = direction.normalize();
+        let on_line = origin + d * (predicted - origin).dot(&d);
+        self.observe_target(t, on_line);
+    }
+
     /// Plans the next `period` seconds from `now`, given the joint estimate `q_est` of the frames
     /// taken at `frame_time`.
     pub fn plan(&mut self, now: f64, period: f64, frame_time: f64, q_est: &[f64]) -> ControlStep {

@@ -16,8 +16,7 @@ pub mod target;
 use nalgebra::{DMatrix, DVector, Point3, Vector2, Vector3};
 
 use crate::robot::{Kinematics, RobotDescription};
-use crate::vision::segment::MERGE_GAP_PX;
-use crate::vision::sphere::{RIM_WEIGHT, SphereView, locate_sphere, rim_residual};
+use crate::vision::sphere::{RIM_WEIGHT, SphereView, locate_sphere, rim_near, rim_residual};
 use crate::vision::{Blob, CameraCalibration, Region, SphereImage};
 
 /// How much of a marker a camera sees, from its blob's area against the area expected there.
@@ -260,30 +259,20 @@ impl JointEstimator {
                         weight: 1.0,
                     }),
                     Visibility::Partial => {
-                        let rim = predicted[c][m].and_then(|image| {
-                            let reach = (image.area / std::f64::consts::PI).sqrt()
-                                + 2.0 * MERGE_GAP_PX as f64;
-                            regions
-                                .get(c)?
-                                .get(m)?
-                                .iter()
-                                .filter(|r| (r.blob.centroid - image.centre).norm() <= reach)
-                                .min_by(|a, b| {
-                                    let da = (a.blob.centroid - image.centre).norm();
-                                    let db = (b.blob.centroid - image.centre).norm();
-                                    da.total_cmp(&db)
-                                })
-                                .filter(|r| r.rim.len() >= MIN_RIM_PIXELS)
-                        });
-                        if let Some(region) = rim {
-                            rims[c][m] = Some(region.rim.clone());
+                        let rim = predicted[c][m]
+                            .and_then(|image| {
+                                let radius = (image.area / std::f64::consts::PI).sqrt();
+                                Some(rim_near(regions.get(c)?.get(m)?, image.centre, radius))
+                            })
+                            .filter(|rim| rim.len() >= MIN_RIM_PIXELS);
+                        if let Some(rim) = &rim {
+                            rims[c][m] = Some(rim.clone());
                         }
                         observations.push(match rim {
-                            Some(region) => Observation::Rim {
+                            Some(rim) => Observation::Rim {
                                 camera: c,
                                 marker: m,
-                                rays: region
-                                    .rim
+                                rays: rim
                                     .iter()
                                     .map(|p| {
                                         let (o, d) = self.cameras[c].back_project(p);

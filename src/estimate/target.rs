@@ -12,10 +12,9 @@
 use nalgebra::{Matrix3, Point3, Vector2, Vector3};
 
 use crate::vision::camera::triangulate;
-use crate::vision::segment::MERGE_GAP_PX;
 use crate::vision::sphere::{
     MAX_REPROJECTION_PX, MAX_RIM_RMS_PX, MIN_RIM, MIN_RIM_SECTORS, SphereView, locate_sphere,
-    sectors,
+    rim_near, sectors,
 };
 use crate::vision::{CameraCalibration, Region};
 
@@ -35,6 +34,9 @@ pub struct TargetSighting {
 pub struct TargetObservation {
     /// The sphere's centre, robot frame (m), when both cameras saw enough of it and agree.
     pub position: Option<Point3<f64>>,
+    /// When only one camera saw it: the line its centre lies on (origin, unit direction), robot
+    /// frame. Its depth along the line is left to whoever tracks the target over time.
+    pub ray: Option<(Point3<f64>, Vector3<f64>)>,
     /// Per camera: what was seen.
     pub sightings: Vec<TargetSighting>,
 }
@@ -152,8 +154,19 @@ impl TargetLocator {
         if position.is_some() {
             self.last = position;
         }
+        // Seen by one camera only (the arm hides it from the other, as it does whenever the end
+        // effector is on it): the line of sight through its image centre.
+        let ray = match (position, fits.iter().flatten().count()) {
+            (None, 1) => fits
+                .iter()
+                .zip(&self.cameras)
+                .find_map(|(f, cam)| f.map(|f| cam.back_project(&f.centre)))
+                .map(|(o, d)| (o, d.into_inner())),
+            _ => None,
+        };
         TargetObservation {
             position,
+            ray,
             sightings: (0..regions.len())
                 .map(|c| {
                     let (centre, rms) = match &joint {
@@ -188,12 +201,9 @@ impl TargetLocator {
             .zip(&self.cameras)
             .map(|(rs, cam)| {
                 let image = cam.project_sphere(&start, self.radius)?;
-                let reach = (image.area / std::f64::consts::PI).sqrt() + 2.0 * MERGE_GAP_PX as f64;
-                rs.iter()
-                    .map(|r| (r, (r.blob.centroid - image.centre).norm()))
-                    .filter(|(r, d)| *d <= reach && !r.rim.is_empty())
-                    .min_by(|a, b| a.1.total_cmp(&b.1))
-                    .map(|(r, _)| SphereView::Rim(r.rim.clone()))
+                let radius = (image.area / std::f64::consts::PI).sqrt();
+                let rim = rim_near(rs, image.centre, radius);
+                (!rim.is_empty()).then_some(SphereView::Rim(rim))
             })
             .collect();
         locate_sphere(&self.cameras, &views, self.radius, start)

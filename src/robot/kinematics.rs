@@ -19,6 +19,30 @@ struct ChainJoint {
     origin: Vector3<f64>,
     axis: Vector3<f64>,
     limits: (f64, f64),
+    /// When the axis is a coordinate axis of the parent frame: its index, and +1 or -1 for its
+    /// sense. Turning about such an axis mixes two columns of a rotation, far cheaper than a
+    /// general axis-angle product (the IK solver's inner loop).
+    principal: Option<(usize, f64)>,
+}
+
+impl ChainJoint {
+    /// `rotation` turned by `angle` about this joint's axis (in `rotation`'s own frame).
+    fn turn(&self, rotation: &Matrix3<f64>, angle: f64) -> Matrix3<f64> {
+        let Some((k, sense)) = self.principal else {
+            return rotation * axis_angle_matrix(&self.axis, angle);
+        };
+        let (s, c) = (sense * angle).sin_cos();
+        // Right-multiplying by the rotation about axis k mixes the other two columns.
+        let (a, b) = ((k + 1) % 3, (k + 2) % 3);
+        let (ca, cb) = (
+            rotation.column(a).into_owned(),
+            rotation.column(b).into_owned(),
+        );
+        let mut out = *rotation;
+        out.set_column(a, &(ca * c + cb * s));
+        out.set_column(b, &(cb * c - ca * s));
+        out
+    }
 }
 
 /// A point fixed to a link: a marker centre or the end effector.
@@ -79,6 +103,13 @@ impl Kinematics {
                 origin: j.origin_vector(),
                 axis: j.axis_vector(),
                 limits: j.limits,
+                principal: {
+                    let a = j.axis_vector();
+                    (0..3).find_map(|k| {
+                        let others = (0..3).filter(|&i| i != k).all(|i| a[i] == 0.0);
+                        (others && a[k].abs() == 1.0).then(|| (k, a[k].signum()))
+                    })
+                },
             })
             .collect();
         let mut ancestors = vec![0u64; robot.links.len()];
@@ -255,7 +286,7 @@ impl Kinematics {
             position += rotation * j.origin;
             origins[i] = position;
             *column = rotation * j.axis;
-            rotation *= axis_angle_matrix(&j.axis, q[i]);
+            rotation = j.turn(&rotation, q[i]);
         }
         let p = position + rotation * point.offset;
         for (i, column) in columns.iter_mut().enumerate() {
@@ -277,6 +308,9 @@ fn axis_angle_matrix(axis: &Vector3<f64>, angle: f64) -> Matrix3<f64> {
     );
     Matrix3::identity() * c + k * s + axis * axis.transpose() * (1.0 - c)
 }
+
+/// The IK solver's first damping, as a fraction of the largest diagonal entry of J J^T.
+const INITIAL_DAMPING: f64 = 0.1;
 
 /// Settings of the damped-least-squares (Levenberg-Marquardt) IK solver.
 #[derive(Clone, Debug, PartialEq)]
@@ -385,19 +419,25 @@ impl Kinematics {
         let ee = self.end_effector;
         let mut error = target - self.point_and_jacobian(q, ee, columns);
         let mut residual = error.norm();
-        let mut mu = 1e-3;
+        // Damping starts at a tenth of the largest diagonal entry of J J^T (Nielsen's rule), so
+        // it does not depend on the arm's size; it then adapts to each step's success.
+        let mut mu = f64::NAN;
         let n = q.len();
         for iteration in 0..options.max_iterations {
             if residual <= options.tolerance {
                 return (residual, iteration);
             }
             // A = J J^T + mu I over the free joints.
-            let mut a = Matrix3::identity() * mu;
+            let mut a = Matrix3::zeros();
             for (c, &f) in columns.iter().zip(free) {
                 if f {
                     a += c * c.transpose();
                 }
             }
+            if mu.is_nan() {
+                mu = (INITIAL_DAMPING * a.diagonal().max()).max(1e-12);
+            }
+            a += Matrix3::identity() * mu;
             let Some(y) = a.cholesky().map(|ch| ch.solve(&error)) else {
                 mu *= 10.0;
                 continue;

@@ -18,6 +18,8 @@ pub struct Control {
     pub controller: JacobianController,
     /// Frame time of the newest estimate planned from.
     pub used: Option<f64>,
+    /// Frame time of the newest target sighting taken.
+    pub seen_target: Option<f64>,
     /// The newest plan.
     pub last: Option<ControlStep>,
     /// Seconds between two frame pairs: the control period.
@@ -52,6 +54,7 @@ fn setup_control(
             &vec![0.0; robot.joints.len()],
         ),
         used: None,
+        seen_target: None,
         last: None,
         period: clock.dt * clock.steps_per_capture as f64,
     });
@@ -70,12 +73,15 @@ pub fn control_joints(
     };
     let now = clock.time();
     if let Some(latest) = latest {
-        if let Some((t, position)) = latest
-            .target
-            .as_ref()
-            .and_then(|(t, seen)| Some((*t, seen.position?)))
+        if let Some((t, seen)) = &latest.target
+            && control.seen_target.is_none_or(|used| *t > used)
         {
-            control.controller.observe_target(t, position);
+            if let Some(position) = seen.position {
+                control.controller.observe_target(*t, position);
+            } else if let Some((origin, direction)) = seen.ray {
+                control.controller.observe_target_ray(*t, origin, direction);
+            }
+            control.seen_target = Some(*t);
         }
         if let Some((t, estimate)) = &latest.estimate
             && control.used.is_none_or(|used| *t > used)

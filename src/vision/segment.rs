@@ -247,8 +247,9 @@ impl Segmenter {
     }
 }
 
-/// One region of a colour: connected pixels, together with any others close enough to be the same
-/// object cut by something thin in front of it (see [`MERGE_GAP_PX`]).
+/// One region of a colour: 8-connected pixels, with any others across a one-pixel seam (see
+/// [`MERGE_GAP_PX`]). A sphere cut in two by a link in front of it gives two regions; see
+/// [`crate::vision::sphere::rim_near`] for gathering its pieces back.
 #[derive(Clone, Debug, PartialEq, Default)]
 pub struct Region {
     /// Area, centroid, moments and bounds of the region alone.
@@ -261,9 +262,9 @@ pub struct Region {
     pub rim: Vec<Vector2<f64>>,
 }
 
-/// Connected pieces of one colour whose bounding boxes are this close (px) count as one region: a
-/// link in front of a sphere (about 5 px wide at the cameras' distance) cuts it in two.
-pub const MERGE_GAP_PX: u32 = 7;
+/// Connected pieces of one colour whose bounding boxes are this close (px) count as one region.
+/// Kept small: a wider gap would merge a sphere with an object of the same colour beside it.
+pub const MERGE_GAP_PX: u32 = 1;
 /// A pixel whose brightest sRGB channel is below this is dark enough to be a (black) link.
 pub const DARK_SRGB: u8 = 24;
 

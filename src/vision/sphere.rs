@@ -38,6 +38,25 @@ pub enum SphereView {
     Rim(Vec<Vector2<f64>>),
 }
 
+/// How far (px) a predicted image centre may be off for [`rim_near`].
+pub const NEAR_MARGIN_PX: f64 = 3.0;
+
+/// The free rim of a sphere whose image is predicted as a disc of `radius` px about `centre`, from
+/// the regions of its colour: every region whose centroid lies on that disc (give or take
+/// [`NEAR_MARGIN_PX`]) is a piece of it (a link in front may cut it in pieces; another object of the
+/// colour beside it lies off the disc).
+pub fn rim_near(
+    regions: &[crate::vision::Region],
+    centre: Vector2<f64>,
+    radius: f64,
+) -> Vec<Vector2<f64>> {
+    regions
+        .iter()
+        .filter(|r| (r.blob.centroid - centre).norm() <= radius + NEAR_MARGIN_PX)
+        .flat_map(|r| r.rim.iter().copied())
+        .collect()
+}
+
 /// How many of [`RIM_SECTORS`] equal sectors around `centre` the rim pixels reach into.
 pub fn sectors(rim: &[Vector2<f64>], centre: Vector2<f64>) -> usize {
     let mut hit = [false; RIM_SECTORS];

@@ -1,0 +1,104 @@
+//! Closed loop on real renders: the controller steers the end effector onto the orange target it
+//! sees, from the vision estimates only; checked against physics truth.
+
+use armsight::headless::{rendering_app, run_steps};
+use armsight::report::tracking;
+use armsight::robot::RobotDescription;
+use armsight::scenario::Scenario;
+use armsight::sim::record::RunRecord;
+use nalgebra::Point3;
+
+/// A follow scenario whose target circles slowly inside the reach of the arm with joint2 frozen
+/// (4.9 m from joint2, above it), optionally with the orange box beside it.
+fn circling(distractor: bool) -> Scenario {
+    let text = format!(
+        r#"(
+            name: "follow-test",
+            duration: 12.0,
+            joints: Follow(frozen: ["joint2"]),
+            target: Some((
+                radius: 0.25,
+                x: Sine(amplitude: 0.4, period: 16.0, offset: 4.0),
+                y: Sine(amplitude: 0.4, period: 16.0, phase: 1.5707963267948966, offset: 2.5),
+                z: Constant(5.5),
+                distractor_box: {distractor},
+            )),
+            estimate: ["joint1", "joint3", "joint4"],
+        )"#
+    );
+    Scenario::parse(
+        &text,
+        std::path::Path::new("follow-test.ron"),
+        &RobotDescription::default_robot(),
+    )
+    .expect("a valid scenario")
+}
+
+/// Runs a follow scenario for `seconds`; returns the record.
+fn follow(scenario: Scenario, seconds: f64) -> RunRecord {
+    let robot = RobotDescription::default_robot();
+    let steps = scenario.steps_for(seconds);
+    let mut app = rendering_app(robot, scenario);
+    run_steps(&mut app, steps, |_, _| {});
+    app.world().resource::<RunRecord>().clone()
+}
+
+#[test]
+fn the_end_effector_follows_the_target_it_sees() {
+    let robot = RobotDescription::default_robot();
+    let record = follow(circling(false), 10.0);
+    let t = tracking(&robot, &[false, true, false, false], &record.rows, 4.0).expect("controlled");
+    eprintln!("{t:#?}");
+    assert_eq!(t.reachable_frames, t.frames, "the whole circle is in reach");
+    // The arm starts 4.7 m from the target. Once on it, the end effector's marker hides the
+    // target from camera1, so the target's depth along that camera's view comes from the motion
+    // model alone: measured 0.11 m RMS here, short of the issue's 0.02 m goal (see the README).
+    assert!(t.rms_reachable_m <= 0.15, "RMS {} m", t.rms_reachable_m);
+    assert!(t.max_reachable_m <= 0.3, "max {} m", t.max_reachable_m);
+    // Joint2 stays frozen, every command is finite and within the limits.
+    for row in &record.rows {
+        assert_eq!(row.commanded[1], 0.0);
+        for (q, j) in row.commanded.iter().zip(&robot.joints) {
+            assert!(q.is_finite() && *q >= j.limits.0 && *q <= j.limits.1);
+        }
+    }
+}
+
+#[test]
+fn vision_follows_the_sphere_not_the_box_beside_it() {
+    let robot = RobotDescription::default_robot();
+    let record = follow(circling(true), 10.0);
+    // Every position vision gave for the target is the sphere's, and every line of sight (seen by
+    // one camera) passes through the sphere, never the box (1.4 m away).
+    let mut seen = 0;
+    for row in &record.rows {
+        let (Some(truth), Some(target)) = (row.target, &row.target_seen) else {
+            continue;
+        };
+        let truth = Point3::from(truth);
+        if let Some(p) = target.position {
+            seen += 1;
+            let error = (p - truth).norm();
+            assert!(
+                error < 0.05,
+                "at {} s the target was seen {error} m off",
+                row.time
+            );
+        }
+        if let Some((o, d)) = target.ray {
+            seen += 1;
+            let off_line = (truth - o).cross(&d).norm();
+            assert!(
+                off_line < 0.05,
+                "at {} s the line of sight missed by {off_line} m",
+                row.time
+            );
+        }
+        // Both orange objects were in view as separate regions in at least one camera.
+        assert!(target.sightings.iter().any(|s| s.regions >= 2) || row.time < 0.1);
+    }
+    assert!(seen > 30, "the sphere was located in {seen} frames");
+    let t = tracking(&robot, &[false, true, false, false], &record.rows, 4.0).expect("controlled");
+    eprintln!("{t:#?}");
+    assert!(t.rms_reachable_m <= 0.15, "RMS {} m", t.rms_reachable_m);
+}
