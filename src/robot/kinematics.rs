@@ -312,6 +312,17 @@ fn axis_angle_matrix(axis: &Vector3<f64>, angle: f64) -> Matrix3<f64> {
 /// The IK solver's first damping, as a fraction of the largest diagonal entry of J J^T.
 const INITIAL_DAMPING: f64 = 0.1;
 
+/// The scratch space of one IK solve, one entry per joint in each.
+struct Workspace<'a> {
+    free: &'a mut [bool],
+    start: &'a mut [f64],
+    q: &'a mut [f64],
+    best: &'a mut [f64],
+    trial: &'a mut [f64],
+    columns: &'a mut [Vector3<f64>],
+    trial_columns: &'a mut [Vector3<f64>],
+}
+
 /// Settings of the damped-least-squares (Levenberg-Marquardt) IK solver.
 #[derive(Clone, Debug, PartialEq)]
 pub struct IkOptions {
@@ -359,50 +370,108 @@ impl Kinematics {
     pub fn solve_ik(&self, target: &Point3<f64>, q0: &[f64], options: &IkOptions) -> IkSolution {
         let n = self.joints.len();
         assert_eq!(q0.len(), n, "one start angle per joint");
-        let mut free = vec![true; n];
+        // Scratch space on the stack for chains up to INLINE joints (this runs thousands of
+        // times a second in the controller and the benchmarks), on the heap beyond.
+        const INLINE: usize = 8;
+        if n <= INLINE {
+            let mut angles = [0.0; 4 * INLINE];
+            let mut vectors = [Vector3::zeros(); 2 * INLINE];
+            let mut free = [true; INLINE];
+            let (start, rest) = angles.split_at_mut(INLINE);
+            let (q, rest) = rest.split_at_mut(INLINE);
+            let (best, trial) = rest.split_at_mut(INLINE);
+            let (columns, trial_columns) = vectors.split_at_mut(INLINE);
+            self.solve_ik_in(
+                target,
+                q0,
+                options,
+                Workspace {
+                    free: &mut free[..n],
+                    start: &mut start[..n],
+                    q: &mut q[..n],
+                    best: &mut best[..n],
+                    trial: &mut trial[..n],
+                    columns: &mut columns[..n],
+                    trial_columns: &mut trial_columns[..n],
+                },
+            )
+        } else {
+            let (mut angles, mut vectors, mut free) = (
+                vec![0.0; 4 * n],
+                vec![Vector3::zeros(); 2 * n],
+                vec![true; n],
+            );
+            let (start, rest) = angles.split_at_mut(n);
+            let (q, rest) = rest.split_at_mut(n);
+            let (best, trial) = rest.split_at_mut(n);
+            let (columns, trial_columns) = vectors.split_at_mut(n);
+            self.solve_ik_in(
+                target,
+                q0,
+                options,
+                Workspace {
+                    free: &mut free,
+                    start,
+                    q,
+                    best,
+                    trial,
+                    columns,
+                    trial_columns,
+                },
+            )
+        }
+    }
+
+    fn solve_ik_in(
+        &self,
+        target: &Point3<f64>,
+        q0: &[f64],
+        options: &IkOptions,
+        w: Workspace,
+    ) -> IkSolution {
         for &f in &options.frozen {
-            if f < n {
-                free[f] = false;
+            if f < w.free.len() {
+                w.free[f] = false;
             }
         }
-        let start0: Vec<f64> = q0
-            .iter()
-            .zip(&self.joints)
-            .map(|(&a, j)| clamp_finite(a, j.limits))
-            .collect();
-        let mut columns = vec![Vector3::zeros(); n];
-        let mut best = IkSolution {
-            residual: (target - self.point_and_jacobian(&start0, self.end_effector, &mut columns))
-                .norm(),
-            q: start0.clone(),
-            converged: false,
-            iterations: 0,
-        };
-        if !target.coords.iter().all(|c| c.is_finite()) {
-            return best;
+        for ((s, &a), j) in w.start.iter_mut().zip(q0).zip(&self.joints) {
+            *s = clamp_finite(a, j.limits);
         }
-        let mut scratch = (vec![0.0; n], vec![Vector3::zeros(); n]);
+        w.best.copy_from_slice(w.start);
+        let mut best_residual =
+            (target - self.point_and_jacobian(w.start, self.end_effector, w.columns)).norm();
         let mut iterations = 0;
-        for attempt in 0..=options.restarts {
-            let mut q = if attempt == 0 {
-                start0.clone()
-            } else {
-                self.spread_start(attempt, &start0, &free)
-            };
-            let (residual, used) =
-                self.refine(target, &mut q, &free, options, &mut columns, &mut scratch);
-            iterations += used;
-            if residual < best.residual {
-                best.q = q;
-                best.residual = residual;
-            }
-            if best.residual <= options.tolerance {
-                break;
+        if target.coords.iter().all(|c| c.is_finite()) {
+            for attempt in 0..=options.restarts {
+                if attempt == 0 {
+                    w.q.copy_from_slice(w.start);
+                } else {
+                    self.spread_start(attempt, w.start, w.free, w.q);
+                }
+                let (residual, used) = self.refine(
+                    target,
+                    w.q,
+                    w.free,
+                    options,
+                    w.columns,
+                    (w.trial, w.trial_columns),
+                );
+                iterations += used;
+                if residual < best_residual {
+                    w.best.copy_from_slice(w.q);
+                    best_residual = residual;
+                }
+                if best_residual <= options.tolerance {
+                    break;
+                }
             }
         }
-        best.iterations = iterations;
-        best.converged = best.residual <= options.tolerance;
-        best
+        IkSolution {
+            q: w.best.to_vec(),
+            converged: best_residual <= options.tolerance,
+            iterations,
+            residual: best_residual,
+        }
     }
 
     /// One Levenberg-Marquardt descent from `q` (updated in place); returns the residual and the
@@ -414,7 +483,7 @@ impl Kinematics {
         free: &[bool],
         options: &IkOptions,
         columns: &mut [Vector3<f64>],
-        (trial, trial_columns): &mut (Vec<f64>, Vec<Vector3<f64>>),
+        (trial, trial_columns): (&mut [f64], &mut [Vector3<f64>]),
     ) -> (f64, usize) {
         let ee = self.end_effector;
         let mut error = target - self.point_and_jacobian(q, ee, columns);
@@ -476,21 +545,18 @@ impl Kinematics {
 
     /// A deterministic start for restart `k`: free joints spread over their ranges by a
     /// low-discrepancy sequence, frozen joints kept.
-    fn spread_start(&self, k: usize, start: &[f64], free: &[bool]) -> Vec<f64> {
+    fn spread_start(&self, k: usize, start: &[f64], free: &[bool], out: &mut [f64]) {
         const PRIMES: [f64; 8] = [2.0, 3.0, 5.0, 7.0, 11.0, 13.0, 17.0, 19.0];
-        self.joints
-            .iter()
-            .enumerate()
-            .map(|(i, j)| {
-                if !free[i] {
-                    return start[i];
-                }
+        for (i, (j, q)) in self.joints.iter().zip(out.iter_mut()).enumerate() {
+            *q = if free[i] {
                 let u = radical_inverse(k, PRIMES[i % PRIMES.len()]);
                 // Keep away from the limits themselves, where the solver can stick.
                 let (lo, hi) = j.limits;
                 lo + (hi - lo) * (0.1 + 0.8 * u)
-            })
-            .collect()
+            } else {
+                start[i]
+            };
+        }
     }
 }
 
