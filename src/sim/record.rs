@@ -42,14 +42,6 @@ pub struct RunRecord {
 }
 
 impl RunRecord {
-    /// The row of time `time`, if recorded (and still kept).
-    pub fn row(&self, time: f64) -> Option<&RecordRow> {
-        self.rows
-            .iter()
-            .rev()
-            .find(|r| (r.time - time).abs() < 1e-9)
-    }
-
     fn row_at(&mut self, time: f64) -> Option<&mut RecordRow> {
         self.rows
             .iter_mut()

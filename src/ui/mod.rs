@@ -6,6 +6,7 @@ pub mod web;
 use bevy::input::mouse::{AccumulatedMouseMotion, AccumulatedMouseScroll};
 use bevy::prelude::*;
 
+use crate::PipelineStage;
 use crate::robot::RobotDescription;
 use crate::scenario::Scenario;
 use crate::sim::arm::{JointCommand, JointState, RobotJoint};
@@ -56,7 +57,9 @@ pub struct ViewerPlugin;
 
 impl Plugin for ViewerPlugin {
     fn build(&self, app: &mut App) {
-        app.add_systems(Startup, spawn_viewer)
+        app.init_resource::<TruthHistory>()
+            .add_systems(Startup, spawn_viewer)
+            .add_systems(FixedUpdate, keep_truth.in_set(PipelineStage::Record))
             .add_systems(Update, (orbit_camera, pause_on_space));
         // The browser build shows the readout and the camera images in the page (see `web`).
         #[cfg(not(target_arch = "wasm32"))]
@@ -208,12 +211,12 @@ pub fn readout_text(
     model: &RobotModel,
     joints: &[(RobotJoint, JointCommand, JointState)],
     latest: Option<&LatestEstimate>,
-    record: &RunRecord,
+    truth: &TruthHistory,
     paused: bool,
 ) -> String {
     let estimate = latest.and_then(|l| l.estimate.as_ref());
     // The truth at the estimate's frames' time, for its error (frames arrive a little later).
-    let truth_then = estimate.and_then(|(t, _)| record.row(*t));
+    let truth_then = estimate.and_then(|(t, _)| truth.at(*t));
     let mut text = format!(
         "{}  t = {:.2} s{}\n{}\n\njoint    command    true  estimate   error\n",
         scenario.scenario.name,
@@ -230,8 +233,8 @@ pub fn readout_text(
         // The estimate is of frames taken a little earlier; its error is against the truth then.
         if let Some((_, e)) = estimate {
             text.push_str(&format!("  {:>+8.3}", e.q[i]));
-            if let Some(row) = truth_then {
-                text.push_str(&format!("  {:>+7.3}", e.q[i] - row.truth[i]));
+            if let Some(angles) = truth_then {
+                text.push_str(&format!("  {:>+7.3}", e.q[i] - angles[i]));
             }
         }
         text.push('\n');
@@ -259,6 +262,46 @@ pub fn readout_text(
     text
 }
 
+/// The true joint angles of the last few seconds, step by step, for the readout's errors (the
+/// estimate shown is of frames taken some steps before). Display only: nothing estimates from it.
+#[derive(Resource, Debug, Default)]
+pub struct TruthHistory {
+    steps: std::collections::VecDeque<(f64, Vec<f64>)>,
+}
+
+/// Seconds of truth the readout keeps.
+const TRUTH_KEPT_S: f64 = 5.0;
+
+impl TruthHistory {
+    /// The true angles at sim time `t`, if still kept.
+    pub fn at(&self, t: f64) -> Option<&[f64]> {
+        self.steps
+            .iter()
+            .rev()
+            .find(|(time, _)| (time - t).abs() < 1e-9)
+            .map(|(_, q)| q.as_slice())
+    }
+}
+
+fn keep_truth(
+    clock: Res<SimClock>,
+    joints: Query<(&RobotJoint, &JointCommand, &JointState)>,
+    mut history: ResMut<TruthHistory>,
+) {
+    let angles = joint_rows(&joints)
+        .iter()
+        .map(|(_, _, s)| s.angle)
+        .collect();
+    history.steps.push_back((clock.time(), angles));
+    while history
+        .steps
+        .front()
+        .is_some_and(|(t, _)| *t < clock.time() - TRUTH_KEPT_S)
+    {
+        history.steps.pop_front();
+    }
+}
+
 /// The joints' command and true state, in joint order.
 pub fn joint_rows(
     joints: &Query<(&RobotJoint, &JointCommand, &JointState)>,
@@ -272,7 +315,7 @@ pub fn joint_rows(
 fn update_readout(
     (clock, scenario, model): (Res<SimClock>, Res<ActiveScenario>, Res<RobotModel>),
     joints: Query<(&RobotJoint, &JointCommand, &JointState)>,
-    (latest, record): (Option<Res<LatestEstimate>>, Res<RunRecord>),
+    (latest, truth): (Option<Res<LatestEstimate>>, Res<TruthHistory>),
     time: Res<Time<Virtual>>,
     mut readout: Query<&mut Text, With<Readout>>,
 ) {
@@ -282,7 +325,7 @@ fn update_readout(
         &model,
         &joint_rows(&joints),
         latest.as_deref(),
-        &record,
+        &truth,
         time.is_paused(),
     );
     for mut t in &mut readout {

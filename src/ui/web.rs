@@ -171,10 +171,7 @@ fn draw_camera_images(mut latest: ResMut<LatestPair>) {
 fn write_readout(
     (clock, scenario, model): (Res<SimClock>, Res<ActiveScenario>, Res<RobotModel>),
     joints: Query<(&RobotJoint, &JointCommand, &JointState)>,
-    (latest, record): (
-        Option<Res<LatestEstimate>>,
-        Res<crate::sim::record::RunRecord>,
-    ),
+    (latest, truth): (Option<Res<LatestEstimate>>, Res<super::TruthHistory>),
     time: Res<Time<Virtual>>,
 ) {
     let text = super::readout_text(
@@ -183,7 +180,7 @@ fn write_readout(
         &model,
         &super::joint_rows(&joints),
         latest.as_deref(),
-        &record,
+        &truth,
         time.is_paused(),
     );
     if let Some(readout) = web_sys::window()
