@@ -139,6 +139,12 @@ fn capture_app(robot: RobotDescription, scenario: Scenario) -> App {
                 synchronous_pipeline_compilation: true,
                 ..default()
             })
+            // Main-world-only updates (see `step`) leave the render world's clock unsent, which
+            // bevy_time warns about on every such update: expected here, so not logged.
+            .set(bevy::log::LogPlugin {
+                filter: format!("{},bevy_time=error", bevy::log::DEFAULT_FILTER),
+                ..default()
+            })
             .disable::<WinitPlugin>()
             // Rendering on its own thread breaks when some updates run the main world alone
             // (frames come back blank); `step` relies on that, and gains more from it.

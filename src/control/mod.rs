@@ -77,6 +77,11 @@ struct TargetTrack {
     seen: VecDeque<(f64, Point3<f64>)>,
 }
 
+/// A sighting this far (m) from the prediction of a track seen within [`GATE_WINDOW_S`] is left
+/// out: the target moves about 1 m/s at most, 3 cm between frames.
+const GATE_M: f64 = 0.4;
+/// See [`GATE_M`] (s).
+const GATE_WINDOW_S: f64 = 1.0;
 /// Observations kept for the fit (s before the newest).
 const TRACK_WINDOW_S: f64 = 1.5;
 /// The target is not extrapolated further than this past its last observation (s).
@@ -85,6 +90,14 @@ const MAX_EXTRAPOLATION_S: f64 = 2.0;
 impl TargetTrack {
     fn observe(&mut self, t: f64, p: Point3<f64>) {
         if self.seen.back().is_some_and(|(t0, _)| t <= *t0) {
+            return;
+        }
+        // A sighting far from where a recent track puts the target is taken for something else
+        // (a distractor partly hidden can pass for the sphere in a frame or two) and left out.
+        if let (Some(&(t0, _)), Some(predicted)) = (self.seen.back(), self.predict(t))
+            && t - t0 < GATE_WINDOW_S
+            && (p - predicted).norm() > GATE_M
+        {
             return;
         }
         self.seen.push_back((t, p));
@@ -641,6 +654,28 @@ mod tests {
             .fold(0.0, f64::max);
         assert!(moved < 1e-3, "moved {moved} rad while holding");
         assert_eq!(c.reference(10.0)[1], 0.0, "joint2 stays frozen");
+    }
+
+    #[test]
+    fn the_track_predicts_through_gaps_and_ignores_a_stray_sighting() {
+        let mut track = TargetTrack::default();
+        let path = |t: f64| Point3::new(3.0 * (0.16 * t).cos(), 4.0 * (0.22 * t).sin(), 5.0);
+        // Seen at 30 Hz for 2 s, then hidden for 1 s.
+        for k in 0..60 {
+            let t = k as f64 / 30.0;
+            track.observe(t, path(t));
+        }
+        // A sighting 1.4 m off (the box), right after: left out.
+        track.observe(2.0, path(2.0) + Vector3::new(1.0, 1.0, 0.0));
+        // A constant acceleration extrapolated 1 s: off by the path's jerk, about 3 cm here.
+        let error = (track.predict(3.0).expect("tracked") - path(3.0)).norm();
+        assert!(error < 0.05, "predicted 1 s ahead {error} m off");
+        // Had the stray sighting counted, the prediction would be pulled far off.
+        let mut fooled = track.clone();
+        fooled
+            .seen
+            .push_back((2.0, path(2.0) + Vector3::new(1.0, 1.0, 0.0)));
+        assert!((fooled.predict(3.0).expect("tracked") - path(3.0)).norm() > 0.5);
     }
 
     #[test]
