@@ -279,7 +279,10 @@ impl JacobianController {
         };
         let d = direction.normalize();
         let on_line = origin + d * (predicted - origin).dot(&d);
-        self.observe_target(t, on_line);
+        // The same gate as for a position: the line must pass near the prediction.
+        if (on_line - predicted).norm() <= GATE_M {
+            self.observe_target(t, on_line);
+        }
     }
 
     /// Plans the next `period` seconds from `now`, given the joint estimate `q_est` of the frames

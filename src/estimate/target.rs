@@ -18,6 +18,10 @@ use crate::vision::sphere::{
 };
 use crate::vision::{CameraCalibration, Region};
 
+/// A line of sight from one camera is reported only if it passes this close (m) to where the
+/// target was last located.
+pub const RAY_GATE_M: f64 = 0.5;
+
 /// What one camera made of the target.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct TargetSighting {
@@ -156,12 +160,18 @@ impl TargetLocator {
         }
         // Seen by one camera only (the arm hides it from the other, as it does whenever the end
         // effector is on it): the line of sight through its image centre.
+        // It must pass near where the target was last located: a box corner can pass for the
+        // sphere's outline in one image, but not there.
         let ray = match (position, fits.iter().flatten().count()) {
             (None, 1) => fits
                 .iter()
                 .zip(&self.cameras)
                 .find_map(|(f, cam)| f.map(|f| cam.back_project(&f.centre)))
-                .map(|(o, d)| (o, d.into_inner())),
+                .map(|(o, d)| (o, d.into_inner()))
+                .filter(|(o, d)| {
+                    self.last
+                        .is_none_or(|last| (last - o).cross(d).norm() <= RAY_GATE_M)
+                }),
             _ => None,
         };
         TargetObservation {

@@ -22,7 +22,7 @@ pub struct Control {
     pub seen_target: Option<f64>,
     /// The newest plan.
     pub last: Option<ControlStep>,
-    /// Seconds between two captures: the shortest control period.
+    /// Seconds between two frame pairs: the control period.
     pub period: f64,
 }
 
@@ -86,11 +86,7 @@ pub fn control_joints(
         if let Some((t, estimate)) = &latest.estimate
             && control.used.is_none_or(|used| *t > used)
         {
-            // Plan until the next estimate is due: a capture period, or longer where frame pairs
-            // come slower than the capture rate (a window on a slow renderer), as the last did.
-            let period = control.last.as_ref().map_or(control.period, |last| {
-                (now - last.time).clamp(control.period, 0.5)
-            });
+            let period = control.period;
             let step = control.controller.plan(now, period, *t, &estimate.q);
             control.used = Some(*t);
             control.last = Some(step);
