@@ -35,32 +35,30 @@ fn kinematics(c: &mut Criterion) {
         b.iter(|| k.point_and_jacobian(black_box(&q), k.end_effector_point(), &mut columns))
     });
     let goals = targets(&k, 1000);
-    let options = IkOptions::default();
     let mut group = c.benchmark_group("ik");
     group.throughput(criterion::Throughput::Elements(goals.len() as u64));
-    group.bench_function("1000_random_reachable_cold_start", |b| {
-        b.iter(|| {
-            let mut converged = 0;
-            for g in &goals {
-                converged += k.solve_ik(black_box(g), &[0.0; 4], &options).converged as usize;
-            }
-            assert_eq!(converged, goals.len());
-        })
-    });
-    // The bar: converged to 1e-6 m (the default above is 1e-9 m).
-    let options_1e6 = IkOptions {
-        tolerance: 1e-6,
-        ..IkOptions::default()
-    };
-    group.bench_function("1000_random_reachable_cold_start_tol_1e-6", |b| {
-        b.iter(|| {
-            let mut converged = 0;
-            for g in &goals {
-                converged += k.solve_ik(black_box(g), &[0.0; 4], &options_1e6).converged as usize;
-            }
-            assert_eq!(converged, goals.len());
-        })
-    });
+    // The default tolerance (1e-9 m), and the bar (1e-6 m).
+    for (name, tolerance) in [
+        (
+            "1000_random_reachable_cold_start",
+            IkOptions::default().tolerance,
+        ),
+        ("1000_random_reachable_cold_start_tol_1e-6", 1e-6),
+    ] {
+        let options = IkOptions {
+            tolerance,
+            ..IkOptions::default()
+        };
+        group.bench_function(name, |b| {
+            b.iter(|| {
+                let mut converged = 0;
+                for g in &goals {
+                    converged += k.solve_ik(black_box(g), &[0.0; 4], &options).converged as usize;
+                }
+                assert_eq!(converged, goals.len());
+            })
+        });
+    }
     group.finish();
 }
 

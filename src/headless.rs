@@ -332,14 +332,7 @@ pub fn run(options: &RunOptions) -> Result<Summary, RunError> {
     .estimated;
     let record = app.world().resource::<RunRecord>();
     let active = app.world().resource::<ActiveScenario>();
-    let frozen: Vec<bool> = match &active.scenario.joints {
-        crate::scenario::JointMotion::Follow { frozen } => robot
-            .joints
-            .iter()
-            .map(|j| frozen.contains(&j.name))
-            .collect(),
-        _ => vec![false; robot.joints.len()],
-    };
+    let frozen = active.scenario.joints.frozen(&robot);
     let sim_s = clock.time();
     let summary = Summary {
         scenario: name,

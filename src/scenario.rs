@@ -154,6 +154,21 @@ pub enum JointMotion {
     },
 }
 
+impl JointMotion {
+    /// Per joint of `robot`: whether the control stage holds it at 0 (false for motions the
+    /// scenario drives itself).
+    pub fn frozen(&self, robot: &RobotDescription) -> Vec<bool> {
+        match self {
+            JointMotion::Follow { frozen } => robot
+                .joints
+                .iter()
+                .map(|j| frozen.contains(&j.name))
+                .collect(),
+            _ => vec![false; robot.joints.len()],
+        }
+    }
+}
+
 /// The orange target sphere's path.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]

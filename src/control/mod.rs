@@ -46,14 +46,11 @@ pub struct ControllerConfig {
 }
 
 impl ControllerConfig {
-    /// The defaults for a robot, with the named joints frozen.
-    pub fn new(robot: &RobotDescription, frozen: &[String]) -> Self {
+    /// The defaults for a robot, with the given joints frozen (one flag per joint, as
+    /// [`crate::scenario::JointMotion::frozen`] gives them).
+    pub fn new(robot: &RobotDescription, frozen: Vec<bool>) -> Self {
         Self {
-            frozen: robot
-                .joints
-                .iter()
-                .map(|j| frozen.contains(&j.name))
-                .collect(),
+            frozen,
             gain: 0.35,
             damping: 0.05,
             null_space_gain: 0.02,
@@ -536,9 +533,13 @@ mod tests {
         latency: f64,
     ) -> (Vec<f64>, JacobianController) {
         let robot = robot();
-        let names: Vec<String> = frozen.iter().map(|s| s.to_string()).collect();
+        let flags = robot
+            .joints
+            .iter()
+            .map(|j| frozen.contains(&j.name.as_str()))
+            .collect();
         let mut c =
-            JacobianController::new(&robot, ControllerConfig::new(&robot, &names), &[0.0; 4]);
+            JacobianController::new(&robot, ControllerConfig::new(&robot, flags), &[0.0; 4]);
         let k = Kinematics::new(&robot);
         let period = 1.0 / 30.0;
         let mut errors = Vec::new();
@@ -594,7 +595,8 @@ mod tests {
         let k = Kinematics::new(&robot);
         let q0 = [2.8, 1.3, -1.3, 0.5];
         let goal = k.end_effector(&q0);
-        let mut c = JacobianController::new(&robot, ControllerConfig::new(&robot, &[]), &q0);
+        let mut c =
+            JacobianController::new(&robot, ControllerConfig::new(&robot, vec![false; 4]), &q0);
         let period = 1.0 / 30.0;
         for i in 1..=600 {
             let t = i as f64 * period;
@@ -684,7 +686,11 @@ mod tests {
     #[test]
     fn no_target_yet_and_garbage_estimates_give_finite_commands() {
         let robot = robot();
-        let mut c = JacobianController::new(&robot, ControllerConfig::new(&robot, &[]), &[0.0; 4]);
+        let mut c = JacobianController::new(
+            &robot,
+            ControllerConfig::new(&robot, vec![false; 4]),
+            &[0.0; 4],
+        );
         let step = c.plan(0.1, 0.1, 0.0, &[f64::NAN, 0.0, f64::INFINITY, 0.0]);
         assert!(step.reference.iter().all(|q| q.is_finite()));
         c.observe_target(0.2, Point3::new(f64::NAN, 0.0, 0.0));

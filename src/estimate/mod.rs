@@ -463,16 +463,12 @@ impl JointEstimator {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::vision::CameraSpec;
 
     fn estimator(
         estimated: [bool; 4],
     ) -> (JointEstimator, Kinematics, Vec<CameraCalibration>, Vec<f64>) {
         let robot = RobotDescription::default_robot();
-        let cameras: Vec<CameraCalibration> = CameraSpec::spec_pair(800, 800)
-            .iter()
-            .map(CameraSpec::calibration)
-            .collect();
+        let cameras = crate::vision::sphere::spec_cameras();
         let config = EstimatorConfig {
             estimated: estimated.to_vec(),
             held: vec![0.0; 4],

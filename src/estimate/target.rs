@@ -258,14 +258,8 @@ impl TargetLocator {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::vision::{Blob, CameraSpec};
-
-    fn cameras() -> Vec<CameraCalibration> {
-        CameraSpec::spec_pair(800, 800)
-            .iter()
-            .map(CameraSpec::calibration)
-            .collect()
-    }
+    use crate::vision::Blob;
+    use crate::vision::sphere::spec_cameras as cameras;
 
     /// The region of a digitised disc (centre, radius in px), with the pixels for which
     /// `hidden(u, v)` holds taken away, and its free rim (edge pixels not next to hidden ones).

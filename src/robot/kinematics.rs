@@ -323,6 +323,31 @@ struct Workspace<'a> {
     trial_columns: &'a mut [Vector3<f64>],
 }
 
+impl<'a> Workspace<'a> {
+    /// The workspace of an `n`-joint solve, cut from buffers of at least `4 n` angles, `2 n`
+    /// vectors and `n` flags.
+    fn split(
+        n: usize,
+        angles: &'a mut [f64],
+        vectors: &'a mut [Vector3<f64>],
+        free: &'a mut [bool],
+    ) -> Self {
+        let (start, rest) = angles.split_at_mut(n);
+        let (q, rest) = rest.split_at_mut(n);
+        let (best, rest) = rest.split_at_mut(n);
+        let (columns, trial_columns) = vectors.split_at_mut(n);
+        Workspace {
+            free: &mut free[..n],
+            start,
+            q,
+            best,
+            trial: &mut rest[..n],
+            columns,
+            trial_columns: &mut trial_columns[..n],
+        }
+    }
+}
+
 /// Settings of the damped-least-squares (Levenberg-Marquardt) IK solver.
 #[derive(Clone, Debug, PartialEq)]
 pub struct IkOptions {
@@ -377,48 +402,14 @@ impl Kinematics {
             let mut angles = [0.0; 4 * INLINE];
             let mut vectors = [Vector3::zeros(); 2 * INLINE];
             let mut free = [true; INLINE];
-            let (start, rest) = angles.split_at_mut(INLINE);
-            let (q, rest) = rest.split_at_mut(INLINE);
-            let (best, trial) = rest.split_at_mut(INLINE);
-            let (columns, trial_columns) = vectors.split_at_mut(INLINE);
-            self.solve_ik_in(
-                target,
-                q0,
-                options,
-                Workspace {
-                    free: &mut free[..n],
-                    start: &mut start[..n],
-                    q: &mut q[..n],
-                    best: &mut best[..n],
-                    trial: &mut trial[..n],
-                    columns: &mut columns[..n],
-                    trial_columns: &mut trial_columns[..n],
-                },
-            )
+            let w = Workspace::split(n, &mut angles, &mut vectors, &mut free);
+            self.solve_ik_in(target, q0, options, w)
         } else {
-            let (mut angles, mut vectors, mut free) = (
-                vec![0.0; 4 * n],
-                vec![Vector3::zeros(); 2 * n],
-                vec![true; n],
-            );
-            let (start, rest) = angles.split_at_mut(n);
-            let (q, rest) = rest.split_at_mut(n);
-            let (best, trial) = rest.split_at_mut(n);
-            let (columns, trial_columns) = vectors.split_at_mut(n);
-            self.solve_ik_in(
-                target,
-                q0,
-                options,
-                Workspace {
-                    free: &mut free,
-                    start,
-                    q,
-                    best,
-                    trial,
-                    columns,
-                    trial_columns,
-                },
-            )
+            let mut angles = vec![0.0; 4 * n];
+            let mut vectors = vec![Vector3::zeros(); 2 * n];
+            let mut free = vec![true; n];
+            let w = Workspace::split(n, &mut angles, &mut vectors, &mut free);
+            self.solve_ik_in(target, q0, options, w)
         }
     }
 

@@ -9,7 +9,6 @@ use super::perception::LatestEstimate;
 use super::{ActiveScenario, RobotModel, SimClock};
 use crate::PipelineStage;
 use crate::control::{ControlStep, ControllerConfig, JacobianController};
-use crate::scenario::JointMotion;
 
 /// The controller of a controlled scenario, and what it last did.
 #[derive(Resource, Debug)]
@@ -43,14 +42,14 @@ fn setup_control(
     scenario: Res<ActiveScenario>,
     clock: Res<SimClock>,
 ) {
-    let JointMotion::Follow { frozen } = &scenario.scenario.joints else {
+    if !scenario.scenario.is_controlled() {
         return;
-    };
+    }
     let robot = &model.description;
     commands.insert_resource(Control {
         controller: JacobianController::new(
             robot,
-            ControllerConfig::new(robot, frozen),
+            ControllerConfig::new(robot, scenario.scenario.joints.frozen(robot)),
             &vec![0.0; robot.joints.len()],
         ),
         used: None,

@@ -106,16 +106,13 @@ fn spawn_viewer(mut commands: Commands) {
         yaw: -0.6,
         pitch: 0.35,
     };
-    // Without the tone-mapping tables (left out of the browser build), no tone mapping.
-    #[cfg(target_arch = "wasm32")]
-    commands.spawn((
-        Camera3d::default(),
-        bevy::render::view::Tonemapping::None,
-        orbit.transform(),
-        orbit,
-    ));
-    #[cfg(not(target_arch = "wasm32"))]
-    commands.spawn((Camera3d::default(), orbit.transform(), orbit));
+    // Without the tone-mapping tables (left out of the browser build), no tone mapping there.
+    let tonemapping = if cfg!(target_arch = "wasm32") {
+        bevy::render::view::Tonemapping::None
+    } else {
+        bevy::render::view::Tonemapping::default()
+    };
+    commands.spawn((Camera3d::default(), tonemapping, orbit.transform(), orbit));
     #[cfg(not(target_arch = "wasm32"))]
     commands.spawn((
         Readout,

@@ -81,6 +81,21 @@ pub enum SegmentError {
     },
 }
 
+/// An error unless `rgba` holds `width * height` RGBA8 pixels.
+fn check_size(rgba: &[u8], width: u32, height: u32) -> Result<(), SegmentError> {
+    let expected = width as usize * height as usize * 4;
+    if rgba.len() == expected {
+        Ok(())
+    } else {
+        Err(SegmentError::WrongSize {
+            actual: rgba.len(),
+            expected,
+            width,
+            height,
+        })
+    }
+}
+
 /// A classifier for a palette, built once.
 #[derive(Clone)]
 pub struct Segmenter {
@@ -161,21 +176,22 @@ impl Segmenter {
 
     /// The class of one sRGB pixel: `None` for background, else the palette index.
     pub fn classify(&self, r: u8, g: u8, b: u8) -> Option<usize> {
-        let k = self.lut[((r as usize >> 3) << 10) | ((g as usize >> 3) << 5) | (b as usize >> 3)];
+        let k = self.class_at(&[r, g, b, 255]);
         (k > 0).then(|| k as usize - 1)
+    }
+
+    /// The table class of one RGBA8 pixel (0 background, k + 1 palette colour k): one read of the
+    /// pixel, the table index being the top five bits of r, g and b.
+    #[inline(always)]
+    fn class_at(&self, px: &[u8]) -> u8 {
+        let p = u32::from_le_bytes([px[0], px[1], px[2], px[3]]);
+        let index = ((p >> 3) & 0x1f) << 10 | ((p >> 11) & 0x1f) << 5 | ((p >> 19) & 0x1f);
+        self.lut[index as usize]
     }
 
     /// One pass over an RGBA8 frame: the blob of every palette colour (area 0 if absent).
     pub fn segment(&self, rgba: &[u8], width: u32, height: u32) -> Result<Vec<Blob>, SegmentError> {
-        let expected = width as usize * height as usize * 4;
-        if rgba.len() != expected {
-            return Err(SegmentError::WrongSize {
-                actual: rgba.len(),
-                expected,
-                width,
-                height,
-            });
-        }
+        check_size(rgba, width, height)?;
         let k = self.names.len();
         // Per class: count, sum u, sum v, sum uu, sum uv, sum vv (pixel indices, exact in u64),
         // and bounds.
@@ -188,10 +204,7 @@ impl Segmenter {
             let mut row_min = [u32::MAX; MAX_COLOURS + 1];
             let mut row_max = [0u32; MAX_COLOURS + 1];
             for (u, px) in row.chunks_exact(4).enumerate() {
-                // One read of the pixel; the table index is the top five bits of r, g and b.
-                let p = u32::from_le_bytes([px[0], px[1], px[2], px[3]]);
-                let index = ((p >> 3) & 0x1f) << 10 | ((p >> 11) & 0x1f) << 5 | ((p >> 19) & 0x1f);
-                let class = self.lut[index as usize] as usize;
+                let class = self.class_at(px) as usize;
                 if class == 0 {
                     // Background: most pixels, in long runs, so this branch predicts well.
                     continue;
@@ -292,15 +305,7 @@ impl Segmenter {
         colour: usize,
         blob: &Blob,
     ) -> Result<Vec<Region>, SegmentError> {
-        let expected = width as usize * height as usize * 4;
-        if rgba.len() != expected {
-            return Err(SegmentError::WrongSize {
-                actual: rgba.len(),
-                expected,
-                width,
-                height,
-            });
-        }
+        check_size(rgba, width, height)?;
         if blob.area == 0 || colour >= self.names.len() {
             return Ok(Vec::new());
         }
@@ -317,9 +322,7 @@ impl Segmenter {
             .flat_map(|y| (0..bw).map(move |x| (x, y)))
             .map(|(x, y)| {
                 let i = ((v0 as usize + y) * w + u0 as usize + x) * 4;
-                let p = u32::from_le_bytes([rgba[i], rgba[i + 1], rgba[i + 2], rgba[i + 3]]);
-                let index = ((p >> 3) & 0x1f) << 10 | ((p >> 11) & 0x1f) << 5 | ((p >> 19) & 0x1f);
-                u8::from(self.lut[index as usize] == class)
+                u8::from(self.class_at(&rgba[i..i + 4]) == class)
             })
             .collect();
         // Connected pieces, each a list of (x, y) in the box.
@@ -392,10 +395,8 @@ impl Segmenter {
                 return None;
             }
             let i = (v as usize * w + u as usize) * 4;
-            let p = u32::from_le_bytes([rgba[i], rgba[i + 1], rgba[i + 2], rgba[i + 3]]);
-            let index = ((p >> 3) & 0x1f) << 10 | ((p >> 11) & 0x1f) << 5 | ((p >> 19) & 0x1f);
             let dark = rgba[i].max(rgba[i + 1]).max(rgba[i + 2]) < DARK_SRGB;
-            Some((self.lut[index as usize], dark))
+            Some((self.class_at(&rgba[i..i + 4]), dark))
         };
         let mut regions = Vec::new();
         for pixels in members.into_values() {

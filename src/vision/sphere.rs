@@ -211,6 +211,15 @@ pub fn locate_sphere(
     Some((x, out))
 }
 
+/// The two SPEC cameras' calibrations at 800 x 800, for tests.
+#[cfg(test)]
+pub(crate) fn spec_cameras() -> Vec<CameraCalibration> {
+    crate::vision::CameraSpec::spec_pair(800, 800)
+        .iter()
+        .map(crate::vision::CameraSpec::calibration)
+        .collect()
+}
+
 #[cfg(test)]
 /// The exact outline of a sphere's image over outline angles `from..to` (rad), as rim pixel
 /// centres half a pixel inside it.
@@ -241,15 +250,8 @@ pub(crate) fn outline(
 
 #[cfg(test)]
 mod tests {
+    use super::spec_cameras as cameras;
     use super::*;
-    use crate::vision::CameraSpec;
-
-    fn cameras() -> Vec<CameraCalibration> {
-        CameraSpec::spec_pair(800, 800)
-            .iter()
-            .map(CameraSpec::calibration)
-            .collect()
-    }
 
     #[test]
     fn locates_a_sphere_from_a_centre_and_a_short_arc() {
