@@ -38,7 +38,36 @@ fn segment(c: &mut Criterion) {
         group.bench_function(format!("{w}x{h}_five_colours_{}", &name[..7]), |b| {
             b.iter(|| segmenter.segment(black_box(&rgba), w, h).unwrap())
         });
+        // What the Segment stage does per frame: the pass, then every colour's regions and rims
+        // inside its bounds.
+        group.bench_function(format!("{w}x{h}_with_regions_{}", &name[..7]), |b| {
+            b.iter(|| {
+                let blobs = segmenter.segment(black_box(&rgba), w, h).unwrap();
+                blobs
+                    .iter()
+                    .enumerate()
+                    .map(|(k, blob)| segmenter.regions(&rgba, w, h, k, blob).unwrap().len())
+                    .sum::<usize>()
+            })
+        });
     }
+    // The same frame with noise added (uniform, +-6 per channel, as a camera's sensor would give;
+    // SPEC's cameras have none): no two neighbouring pixels are equal any more, so every pixel
+    // goes through the colour table, the case the one-colour runs cannot speed up.
+    let (mut rgba, w, h) = frame("camera1_vision1_frame200.png");
+    let mut state = 0x9e37_79b9_7f4a_7c15u64;
+    for (i, c) in rgba.iter_mut().enumerate() {
+        if i % 4 == 3 {
+            continue;
+        }
+        state ^= state << 13;
+        state ^= state >> 7;
+        state ^= state << 17;
+        *c = (*c as i32 + (state % 13) as i32 - 6).clamp(0, 255) as u8;
+    }
+    group.bench_function(format!("{w}x{h}_five_colours_camera1_noisy"), |b| {
+        b.iter(|| segmenter.segment(black_box(&rgba), w, h).unwrap())
+    });
     group.finish();
 }
 

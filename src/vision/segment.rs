@@ -203,18 +203,48 @@ impl Segmenter {
             let mut row_sums = [[0u64; 3]; MAX_COLOURS + 1];
             let mut row_min = [u32::MAX; MAX_COLOURS + 1];
             let mut row_max = [0u32; MAX_COLOURS + 1];
-            for (u, px) in row.chunks_exact(4).enumerate() {
-                let class = self.class_at(px) as usize;
-                if class == 0 {
-                    // Background: most pixels, in long runs, so this branch predicts well.
+            let mut add = |class: usize, u: usize, n: usize| {
+                // Pixels u..u + n, all of one class: their count and sums of u and u^2.
+                let s = &mut row_sums[class];
+                let (first, last) = (u as u64, (u + n - 1) as u64);
+                // Sum of i^2 for i in 0..=m.
+                let squares_below = |m: u64| m * (m + 1) * (2 * m + 1) / 6;
+                s[0] += n as u64;
+                s[1] += n as u64 * (first + last) / 2;
+                s[2] += squares_below(last) - squares_below(first) + first * first;
+                row_min[class] = row_min[class].min(first as u32);
+                row_max[class] = row_max[class].max(last as u32);
+            };
+            let runs = row.chunks_exact(4 * RUN_PX);
+            let tail_start = w - runs.remainder().len() / 4;
+            for (k, run) in runs.enumerate() {
+                let u = k * RUN_PX;
+                // Rendered frames are mostly long stretches of one exact colour (sky, ground):
+                // a run whose pixels are all equal is classified once. The test is a branch-free
+                // fold that the compiler turns into a few vector compares.
+                let first = u32::from_le_bytes([run[0], run[1], run[2], run[3]]);
+                let differ = run.chunks_exact(4).fold(0u32, |acc, px| {
+                    acc | (u32::from_le_bytes([px[0], px[1], px[2], px[3]]) ^ first)
+                });
+                if differ == 0 {
+                    let class = self.class_at(run) as usize;
+                    if class != 0 {
+                        add(class, u, RUN_PX);
+                    }
                     continue;
                 }
-                let s = &mut row_sums[class];
-                s[0] += 1;
-                s[1] += u as u64;
-                s[2] += (u * u) as u64;
-                row_min[class] = row_min[class].min(u as u32);
-                row_max[class] = row_max[class].max(u as u32);
+                for (i, px) in run.chunks_exact(4).enumerate() {
+                    let class = self.class_at(px) as usize;
+                    if class != 0 {
+                        add(class, u + i, 1);
+                    }
+                }
+            }
+            for (i, px) in row[4 * tail_start..].chunks_exact(4).enumerate() {
+                let class = self.class_at(px) as usize;
+                if class != 0 {
+                    add(class, tail_start + i, 1);
+                }
             }
             let vv = v as u64;
             for class in 1..=k {
@@ -274,6 +304,9 @@ pub struct Region {
     /// or the frame's edge.
     pub rim: Vec<Vector2<f64>>,
 }
+
+/// Pixels per run tested at once for one exact colour in [`Segmenter::segment`].
+const RUN_PX: usize = 16;
 
 /// Connected pieces of one colour whose bounding boxes are this close (px) count as one region.
 /// Kept small: a wider gap would merge a sphere with an object of the same colour beside it.
@@ -702,6 +735,73 @@ mod tests {
                 if b.area > 0 {
                     proptest::prop_assert!(b.centroid.x >= 0.0 && b.centroid.x <= w as f64);
                     proptest::prop_assert!(b.centroid.y >= 0.0 && b.centroid.y <= h as f64);
+                }
+            }
+        }
+
+        #[test]
+        fn runs_of_one_colour_give_the_same_blobs_as_pixel_by_pixel(
+            w in 1u32..80,
+            h in 1u32..12,
+            seed in proptest::prelude::any::<u64>(),
+        ) {
+            // Frames of runs (1 to 40 px) of palette colours, sky and noise, so that both the
+            // one-colour runs and the pixel-by-pixel path are taken, at widths that are not
+            // multiples of the run length.
+            let s = Segmenter::new(&palette(), SegmentOptions::default());
+            let colours: Vec<[u8; 4]> = palette()
+                .iter()
+                .map(|p| {
+                    let c = p.rgb.map(|x| linear_to_srgb_u8(x * 0.7));
+                    [c[0], c[1], c[2], 255]
+                })
+                .chain([[158, 184, 217, 255], [136, 136, 136, 255]])
+                .collect();
+            let mut state = seed | 1;
+            let mut next = || {
+                state ^= state << 13;
+                state ^= state >> 7;
+                state ^= state << 17;
+                state
+            };
+            let mut data = Vec::with_capacity((w * h * 4) as usize);
+            while data.len() < (w * h * 4) as usize {
+                let len = 1 + next() % 40;
+                let pick = next() as usize % (colours.len() + 1);
+                for _ in 0..len {
+                    let px = colours.get(pick).copied().unwrap_or_else(|| {
+                        let r = next().to_le_bytes();
+                        [r[0], r[1], r[2], 255]
+                    });
+                    data.extend_from_slice(&px);
+                }
+            }
+            data.truncate((w * h * 4) as usize);
+            let blobs = s.segment(&data, w, h).unwrap();
+            // Reference: every pixel classified on its own.
+            for (k, b) in blobs.iter().enumerate() {
+                let mut n = 0u64;
+                let (mut su, mut sv, mut suu) = (0.0, 0.0, 0.0);
+                let mut bounds = [u32::MAX, u32::MAX, 0, 0];
+                for (i, px) in data.chunks_exact(4).enumerate() {
+                    if s.classify(px[0], px[1], px[2]) != Some(k) {
+                        continue;
+                    }
+                    let (u, v) = ((i as u32 % w), (i as u32 / w));
+                    n += 1;
+                    su += u as f64;
+                    sv += v as f64;
+                    suu += (u as f64).powi(2);
+                    bounds = [bounds[0].min(u), bounds[1].min(v), bounds[2].max(u), bounds[3].max(v)];
+                }
+                proptest::prop_assert_eq!(b.area, n);
+                if n > 0 {
+                    let nf = n as f64;
+                    proptest::prop_assert!((b.centroid.x - (su / nf + 0.5)).abs() < 1e-9);
+                    proptest::prop_assert!((b.centroid.y - (sv / nf + 0.5)).abs() < 1e-9);
+                    let uu = suu / nf - (su / nf).powi(2);
+                    proptest::prop_assert!((b.second_moments[0] - uu).abs() < 1e-6);
+                    proptest::prop_assert_eq!(b.bounds, bounds);
                 }
             }
         }
