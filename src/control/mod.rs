@@ -213,6 +213,18 @@ pub const MAX_CONTROL_RATE: f64 = 1.5;
 const RAMPS_KEPT: usize = 32;
 /// A solution on another branch of the arm is taken only when it gets this much closer (m).
 const BRANCH_SWITCH_M: f64 = 0.25;
+/// Starts spread over the joint ranges tried for a target out of reach.
+const SPREAD_STARTS: usize = 8;
+/// A target at least this far (m) out of reach lets the arm move to the roomiest of the equally
+/// close poses; nearer, the arm stays on its branch, the target being about to come back in reach.
+const WAIT_M: f64 = 0.5;
+/// Closest poses for a target out of reach within this distance (m) of each other count as
+/// equally close.
+const HOLD_TIE_M: f64 = 0.02;
+/// Among equally close poses for a target out of reach, the arm moves to another only when its
+/// [`JacobianController::limit_index`] is lower by this much: for the first joint alone, from
+/// about 0.58 of its half range off the middle to the mirrored pose (about 0.42).
+const HOLD_SWITCH_INDEX: f64 = 0.15;
 
 impl JacobianController {
     /// A controller for this robot, starting with the reference at `start`.
@@ -386,21 +398,60 @@ impl JacobianController {
             .into_iter()
             .filter(|c| c.converged)
             .min_by(|a, b| distance(&a.q).total_cmp(&distance(&b.q)));
-        let alternative = near.unwrap_or_else(|| {
-            self.kinematics.solve_ik(
-                goal,
-                q,
-                &IkOptions {
-                    restarts: 8,
-                    ..local.clone()
-                },
-            )
-        });
-        if alternative.residual < best.residual - BRANCH_SWITCH_M {
-            alternative.q
-        } else {
-            best.q
+        if let Some(near) = near {
+            return if near.residual < best.residual - BRANCH_SWITCH_M {
+                near.q
+            } else {
+                best.q
+            };
         }
+        // Out of reach from every nearby start: the closest poses from starts spread over the
+        // ranges too. A clearly closer one is taken; else, among the poses as close as this
+        // one (for an arm whose first joint turns a full circle, the same point is reached with
+        // the first joint half a turn away and the others mirrored), the one farthest from the
+        // limits, so that the arm waits for the target where it has the most room to follow it
+        // once it comes back in reach, rather than against a limit that forces a swing then.
+        let free: Vec<bool> = self.config.frozen.iter().map(|f| !f).collect();
+        let mut start = q.to_vec();
+        let mut spread = Vec::with_capacity(SPREAD_STARTS);
+        for k in 1..=SPREAD_STARTS {
+            self.kinematics.spread_start(k, q, &free, &mut start);
+            spread.push(self.kinematics.solve_ik(goal, &start, &local));
+        }
+        let closest = spread
+            .iter()
+            .min_by(|a, b| a.residual.total_cmp(&b.residual))
+            .expect("several starts");
+        if closest.residual < best.residual - BRANCH_SWITCH_M {
+            return closest.q.clone();
+        }
+        if best.residual < WAIT_M {
+            // Just out of reach: it will be back in reach near here; stay on this branch.
+            return best.q;
+        }
+        let roomiest = spread
+            .iter()
+            .filter(|c| c.residual <= best.residual + HOLD_TIE_M)
+            .min_by(|a, b| self.limit_index(&a.q).total_cmp(&self.limit_index(&b.q)));
+        match roomiest {
+            Some(c) if self.limit_index(&c.q) < self.limit_index(&best.q) - HOLD_SWITCH_INDEX => {
+                c.q.clone()
+            }
+            _ => best.q,
+        }
+    }
+
+    /// How near the free joints are to their limits: the sum of ((q - mid) / half range)^2,
+    /// 0 with every joint mid-range, 1 per joint at a limit.
+    fn limit_index(&self, q: &[f64]) -> f64 {
+        (0..q.len())
+            .filter(|&i| !self.config.frozen[i])
+            .map(|i| {
+                let (lo, hi) = self.limits[i];
+                let half = (0.5 * (hi - lo)).max(1e-6);
+                ((q[i] - 0.5 * (lo + hi)) / half).powi(2)
+            })
+            .sum()
     }
 
     /// Joint motion for one period: the change of the solution from the target now to the target
@@ -519,6 +570,7 @@ pub fn is_reachable(kinematics: &Kinematics, target: &Point3<f64>, frozen: &[boo
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::f64::consts::FRAC_PI_2;
 
     fn robot() -> RobotDescription {
         RobotDescription::default_robot()
@@ -532,14 +584,24 @@ mod tests {
         seconds: f64,
         latency: f64,
     ) -> (Vec<f64>, JacobianController) {
+        run_from(&[0.0; 4], frozen, target, seconds, latency)
+    }
+
+    /// As [`run`], from the pose `start`.
+    fn run_from(
+        start: &[f64],
+        frozen: &[&str],
+        target: impl Fn(f64) -> Point3<f64>,
+        seconds: f64,
+        latency: f64,
+    ) -> (Vec<f64>, JacobianController) {
         let robot = robot();
         let flags = robot
             .joints
             .iter()
             .map(|j| frozen.contains(&j.name.as_str()))
             .collect();
-        let mut c =
-            JacobianController::new(&robot, ControllerConfig::new(&robot, flags), &[0.0; 4]);
+        let mut c = JacobianController::new(&robot, ControllerConfig::new(&robot, flags), start);
         let k = Kinematics::new(&robot);
         let period = 1.0 / 30.0;
         let mut errors = Vec::new();
@@ -659,6 +721,41 @@ mod tests {
             .fold(0.0, f64::max);
         assert!(moved < 1e-3, "moved {moved} rad while holding");
         assert_eq!(c.reference(10.0)[1], 0.0, "joint2 stays frozen");
+    }
+
+    #[test]
+    fn out_of_reach_the_arm_waits_on_the_branch_with_room_to_follow() {
+        // Joint1 near its limit, the target out of reach (too close to joint2): the mirrored
+        // pose (joint1 half a turn away, joints 3 and 4 negated) is as close, and leaves joint1
+        // room to follow the target round once it is back in reach.
+        let start = [2.8, 0.0, 0.8, 0.8];
+        // Halfway from joint2 to where the end effector starts: too close to reach.
+        let joint2 = Point3::new(0.0, 0.0, 4.5);
+        let far = Kinematics::new(&robot()).end_effector(&start);
+        let goal = joint2 + 0.5 * (far - joint2);
+        let target = move |_t: f64| goal;
+        let (errors, c) = run_from(&start, &["joint2"], target, 10.0, 2.0 / 30.0);
+        let q = c.reference(10.0);
+        assert!(q[0].abs() < FRAC_PI_2 + 0.3, "waits at joint1 {}", q[0]);
+        let best = Kinematics::new(&robot())
+            .solve_ik(
+                &target(0.0),
+                &start,
+                &IkOptions {
+                    frozen: vec![1],
+                    ..IkOptions::default()
+                },
+            )
+            .residual;
+        let last = *errors.last().expect("ran");
+        assert!(last - best < 0.01, "held at {last} m, closest is {best} m");
+        let moved = c
+            .reference(7.0)
+            .iter()
+            .zip(&q)
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0, f64::max);
+        assert!(moved < 1e-3, "moved {moved} rad while holding");
     }
 
     #[test]

@@ -142,11 +142,12 @@ impl TargetLocator {
     pub fn locate(&mut self, regions: &[Vec<Region>]) -> TargetObservation {
         let n = regions.len().min(self.cameras.len());
         // Circles fitted in each image alone: of the image size where the target was last seen,
-        // or else of any size.
+        // or else (never seen, or seen long ago at another depth) of any size.
         let fits: Vec<Option<CircleFit>> = (0..n)
             .map(|c| {
                 let expected = self.last.and_then(|p| self.image_radius(c, &p));
                 Self::best_fit(&regions[c], expected)
+                    .or_else(|| expected.and_then(|_| Self::best_fit(&regions[c], None)))
             })
             .collect();
         // A start: both circles triangulated, or else where the target was last seen. Then the
@@ -402,6 +403,24 @@ mod tests {
         );
         let found = locator.locate(&regions).position.expect("found");
         assert!((found - centre).norm() < 0.03, "{found} vs {centre}");
+    }
+
+    #[test]
+    fn found_again_after_long_unseen_at_another_depth() {
+        // Last located far from both cameras; seen next (after a long time hidden) 3 to 4 m
+        // nearer to both, so its image is 15 to 30 % larger than where it was last seen.
+        let mut locator = TargetLocator::new(cameras(), 0.25);
+        for (p, m) in [
+            (Point3::new(-0.45, 1.2, 4.9), "first"),
+            (Point3::new(2.1, -3.1, 6.0), "again"),
+        ] {
+            let regions: Vec<Vec<Region>> = views(&p, 0.25)
+                .iter()
+                .map(|(c, r)| vec![disc_region(*c, *r, |_, _| false)])
+                .collect();
+            let found = locator.locate(&regions).position.expect(m);
+            assert!((found - p).norm() < 0.02, "{m}: {found} vs {p}");
+        }
     }
 
     #[test]

@@ -534,9 +534,10 @@ impl Kinematics {
         (residual, options.max_iterations)
     }
 
-    /// A deterministic start for restart `k`: free joints spread over their ranges by a
-    /// low-discrepancy sequence, frozen joints kept.
-    fn spread_start(&self, k: usize, start: &[f64], free: &[bool], out: &mut [f64]) {
+    /// A deterministic start for restart `k`, written to `out`: free joints spread over their
+    /// ranges (away from the limits themselves) by a low-discrepancy sequence; joints not `free`
+    /// keep their `start` value.
+    pub fn spread_start(&self, k: usize, start: &[f64], free: &[bool], out: &mut [f64]) {
         const PRIMES: [f64; 8] = [2.0, 3.0, 5.0, 7.0, 11.0, 13.0, 17.0, 19.0];
         for (i, (j, q)) in self.joints.iter().zip(out.iter_mut()).enumerate() {
             *q = if free[i] {
