@@ -31,17 +31,18 @@ impl ChainJoint {
         let Some((k, sense)) = self.principal else {
             return rotation * axis_angle_matrix(&self.axis, angle);
         };
-        let (s, c) = (sense * angle).sin_cos();
-        // Right-multiplying by the rotation about axis k mixes the other two columns.
-        let (a, b) = ((k + 1) % 3, (k + 2) % 3);
-        let (ca, cb) = (
-            rotation.column(a).into_owned(),
-            rotation.column(b).into_owned(),
-        );
-        let mut out = *rotation;
-        out.set_column(a, &(ca * c + cb * s));
-        out.set_column(b, &(cb * c - ca * s));
-        out
+        let (s, c) = super::trig::sin_cos(sense * angle);
+        // Right-multiplying by the rotation about axis k mixes the other two columns, a = k + 1
+        // and b = k + 2 (mod 3): a' = a c + b s, b' = b c - a s. Written per axis so that the
+        // columns stay in registers (storing them at a computed index and reading the matrix
+        // back stalled the store-to-load forwarding, a fifth of the IK solver's time).
+        let [x, y, z] = [0, 1, 2].map(|i| rotation.column(i).into_owned());
+        let columns = match k {
+            0 => [x, y * c + z * s, z * c - y * s],
+            1 => [x * c - z * s, y, z * c + x * s],
+            _ => [x * c + y * s, y * c - x * s, z],
+        };
+        Matrix3::from_columns(&columns)
     }
 }
 
@@ -285,7 +286,10 @@ impl Kinematics {
             }
             position += rotation * j.origin;
             origins[i] = position;
-            *column = rotation * j.axis;
+            *column = match j.principal {
+                Some((k, sense)) => rotation.column(k) * sense,
+                None => rotation * j.axis,
+            };
             rotation = j.turn(&rotation, q[i]);
         }
         let p = position + rotation * point.offset;
@@ -298,9 +302,37 @@ impl Kinematics {
     }
 }
 
+/// The solution of `a y = b` for a symmetric positive definite 3 x 3 `a` (the solver's every
+/// iteration), by the adjugate: independent products and a single division, where a Cholesky
+/// factorisation is a chain of three square roots and nine divisions, each waiting on the last;
+/// `None` when `a` is not positive definite (Sylvester's test) or the result is not finite.
+#[inline]
+fn solve_spd3(a: &Matrix3<f64>, b: &Vector3<f64>) -> Option<Vector3<f64>> {
+    let (a00, a10, a20) = (a[(0, 0)], a[(1, 0)], a[(2, 0)]);
+    let (a11, a21, a22) = (a[(1, 1)], a[(2, 1)], a[(2, 2)]);
+    // Cofactors of the symmetric matrix.
+    let c00 = a11 * a22 - a21 * a21;
+    let c10 = a20 * a21 - a10 * a22;
+    let c20 = a10 * a21 - a11 * a20;
+    let c11 = a00 * a22 - a20 * a20;
+    let c21 = a10 * a20 - a00 * a21;
+    let c22 = a00 * a11 - a10 * a10;
+    let det = a00 * c00 + a10 * c10 + a20 * c20;
+    if !(a00 > 0.0 && c22 > 0.0 && det > 0.0) {
+        return None;
+    }
+    let inv = 1.0 / det;
+    let y = Vector3::new(
+        (c00 * b.x + c10 * b.y + c20 * b.z) * inv,
+        (c10 * b.x + c11 * b.y + c21 * b.z) * inv,
+        (c20 * b.x + c21 * b.y + c22 * b.z) * inv,
+    );
+    y.iter().all(|v| v.is_finite()).then_some(y)
+}
+
 /// Rotation matrix of `angle` about a unit `axis` (Rodrigues).
 fn axis_angle_matrix(axis: &Vector3<f64>, angle: f64) -> Matrix3<f64> {
-    let (s, c) = angle.sin_cos();
+    let (s, c) = super::trig::sin_cos(angle);
     let k = Matrix3::new(
         0.0, -axis.z, axis.y, //
         axis.z, 0.0, -axis.x, //
@@ -498,7 +530,7 @@ impl Kinematics {
                 mu = (INITIAL_DAMPING * a.diagonal().max()).max(1e-12);
             }
             a += Matrix3::identity() * mu;
-            let Some(y) = a.cholesky().map(|ch| ch.solve(&error)) else {
+            let Some(y) = solve_spd3(&a, &error) else {
                 mu *= 10.0;
                 continue;
             };
@@ -576,6 +608,22 @@ fn clamp_finite(angle: f64, (lo, hi): (f64, f64)) -> f64 {
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn the_3x3_solve_matches_cholesky_and_refuses_what_is_not_positive_definite() {
+        use nalgebra::{Matrix3, Vector3};
+        let m = Matrix3::new(2.0, 0.3, -1.0, 0.5, 1.5, 0.2, 0.1, -0.4, 3.0);
+        let a = m * m.transpose() + Matrix3::identity() * 1e-3;
+        let b = Vector3::new(0.3, -2.0, 1.1);
+        let y = super::solve_spd3(&a, &b).expect("positive definite");
+        assert!((a * y - b).norm() < 1e-12, "{}", a * y - b);
+        let reference = a.cholesky().expect("positive definite").solve(&b);
+        assert!((y - reference).norm() < 1e-12);
+        let singular = Matrix3::new(1.0, 1.0, 0.0, 1.0, 1.0, 0.0, 0.0, 0.0, 1.0);
+        assert_eq!(super::solve_spd3(&singular, &b), None);
+        assert_eq!(super::solve_spd3(&(-a), &b), None);
+        assert_eq!(super::solve_spd3(&(a * f64::NAN), &b), None);
+    }
+
     use super::*;
     use approx::assert_relative_eq;
     use proptest::prelude::*;

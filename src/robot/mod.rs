@@ -2,6 +2,7 @@
 
 pub mod description;
 pub mod kinematics;
+pub mod trig;
 
 pub use description::{DescriptionError, RobotDescription};
 pub use kinematics::{ArmPose, IkOptions, IkSolution, Kinematics, LinkPoint};
