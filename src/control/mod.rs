@@ -81,8 +81,12 @@ const GATE_M: f64 = 0.4;
 const GATE_WINDOW_S: f64 = 1.0;
 /// Observations kept for the fit (s before the newest).
 const TRACK_WINDOW_S: f64 = 1.5;
+/// The fitted acceleration is carried this long past the last observation (s); after that the
+/// target goes on at the velocity it then has (an acceleration fitted over 1.5 s, carried much
+/// further, runs away), up to [`MAX_EXTRAPOLATION_S`].
+const ACCELERATION_HORIZON_S: f64 = 2.0;
 /// The target is not extrapolated further than this past its last observation (s).
-const MAX_EXTRAPOLATION_S: f64 = 2.0;
+const MAX_EXTRAPOLATION_S: f64 = 4.0;
 
 impl TargetTrack {
     fn observe(&mut self, t: f64, p: Point3<f64>) {
@@ -138,7 +142,12 @@ impl TargetTrack {
             }
         }
         let coefficients = ata.lu().solve(&atb)?;
-        let at = [1.0, dt, 0.5 * dt * dt];
+        let accelerated = dt.min(ACCELERATION_HORIZON_S);
+        let at = [
+            1.0,
+            dt,
+            0.5 * accelerated * accelerated + accelerated * (dt - accelerated),
+        ];
         let predicted: Point3<f64> = Point3::from(Vector3::<f64>::from_fn(|axis, _| {
             (0..k).map(|r| coefficients[(r, axis)] * at[r]).sum::<f64>()
         }));
@@ -203,6 +212,8 @@ pub struct JacobianController {
     target: TargetTrack,
     /// The joint solution for the target, followed from period to period.
     solution: Option<Vec<f64>>,
+    /// Whether that solution reaches the target (else it is the closest pose, held).
+    reached: bool,
 }
 
 /// The fastest the controller moves a joint (rad/s): several times what following SPEC's target
@@ -251,6 +262,7 @@ impl JacobianController {
             ramps,
             target: TargetTrack::default(),
             solution: None,
+            reached: false,
         }
     }
 
@@ -319,8 +331,10 @@ impl JacobianController {
                 // arm happens to be in, so that the branch it is on changes only by decision.
                 let mut start = self.solution.clone().unwrap_or_else(|| q_now.clone());
                 // With joints to spare, the solution also slides along the self-motion, away from
-                // the limits, before it is refined for the target.
-                if self.redundant() {
+                // the limits, before it is refined for the target. Not while it holds the closest
+                // pose to a target out of reach: there the pull away from a limit the pose needs
+                // (joint4 fully bent) and the solve's return to it would shake the held arm.
+                if self.redundant() && self.reached {
                     let pull = self.null_space_pull(&start);
                     let inside = (0..n).all(|i| {
                         let (lo, hi) = self.limits[i];
@@ -331,6 +345,7 @@ impl JacobianController {
                     }
                 }
                 let solution_now = self.solve(&here, &start);
+                self.reached = (self.kinematics.end_effector(&solution_now) - here).norm() <= 1e-3;
                 let solution_next = self.solve(&next, &solution_now);
                 let dq = self.step(&q_now, &r_now, &solution_now, &solution_next, period);
                 self.solution = Some(solution_now);
@@ -724,6 +739,28 @@ mod tests {
     }
 
     #[test]
+    fn with_all_four_joints_an_unreachable_target_is_held_still() {
+        // Too close to joint2 (the arm cannot fold shorter than 4.25 m): with a joint to spare,
+        // the closest pose is one of many, and the held arm must still not move.
+        let target = |_t: f64| Point3::new(1.0, 1.0, 5.5);
+        let (errors, c) = run(&[], target, 10.0, 2.0 / 30.0);
+        let moved = c
+            .reference(7.0)
+            .iter()
+            .zip(&c.reference(10.0))
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0, f64::max);
+        assert!(moved < 1e-3, "moved {moved} rad while holding");
+        let last = *errors.last().expect("ran");
+        // The closest the arm gets: 4.25 m from joint2 (at z = 4.5), the target 2.06 m from it.
+        let closest = 4.25 - (target(0.0) - Point3::new(0.0, 0.0, 4.5)).norm();
+        assert!(
+            (last - closest).abs() < 0.02,
+            "held {last} m away, closest {closest} m"
+        );
+    }
+
+    #[test]
     fn out_of_reach_the_arm_waits_on_the_branch_with_room_to_follow() {
         // Joint1 near its limit, the target out of reach (too close to joint2): the mirrored
         // pose (joint1 half a turn away, joints 3 and 4 negated) is as close, and leaves joint1
@@ -772,6 +809,14 @@ mod tests {
         // A constant acceleration extrapolated 1 s: off by the path's jerk, about 3 cm here.
         let error = (track.predict(3.0).expect("tracked") - path(3.0)).norm();
         assert!(error < 0.05, "predicted 1 s ahead {error} m off");
+        // Hidden 3 s (both cameras can lose it that long: one behind the end effector, the other
+        // behind a marker): past the acceleration's horizon the track goes on at its velocity
+        // (about 0.8 m/s here, 0.4 m per 0.5 s) rather than stopping.
+        let moving =
+            (track.predict(5.0).expect("tracked") - track.predict(4.5).expect("tracked")).norm();
+        assert!(moving > 0.3, "moved {moving} m in the last 0.5 s");
+        let error = (track.predict(5.0).expect("tracked") - path(5.0)).norm();
+        assert!(error < 0.5, "predicted 3 s ahead {error} m off");
         // Had the stray sighting counted, the prediction would be pulled far off.
         let mut fooled = track.clone();
         fooled

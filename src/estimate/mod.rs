@@ -241,9 +241,11 @@ impl JointEstimator {
                     .collect()
             })
             .collect();
-        // A marker seen whole counts by its centroid. One partly hidden counts by its free rim,
-        // where its own outline is seen: each rim pixel's ray must graze the sphere. With too
-        // little rim, by its centroid, down-weighted (biased by whatever hides it).
+        // A marker seen whole counts by its centroid. One partly hidden counts by its rim, where
+        // its own outline is seen (next to background, or to a marker behind it at the start's
+        // pose): each rim pixel's ray must graze the sphere. With too little rim, by its
+        // centroid, down-weighted (biased by whatever hides it).
+        let centres = self.kinematics.marker_centres(&start);
         let mut observations = Vec::new();
         let mut rims: Vec<Vec<Option<Vec<Vector2<f64>>>>> =
             vec![vec![None; self.radii.len()]; detections.len()];
@@ -262,7 +264,16 @@ impl JointEstimator {
                         let rim = predicted[c][m]
                             .and_then(|image| {
                                 let radius = (image.area / std::f64::consts::PI).sqrt();
-                                Some(rim_near(regions.get(c)?.get(m)?, image.centre, radius))
+                                let camera = self.cameras[c].position;
+                                let depth = |k: usize| (centres[k] - camera).norm();
+                                // Only markers (the target's depth is not known here).
+                                let behind = |k: usize| k < centres.len() && depth(k) > depth(m);
+                                Some(rim_near(
+                                    regions.get(c)?.get(m)?,
+                                    image.centre,
+                                    radius,
+                                    behind,
+                                ))
                             })
                             .filter(|rim| rim.len() >= MIN_RIM_PIXELS);
                         if let Some(rim) = &rim {
@@ -565,6 +576,7 @@ mod tests {
                         radii[red],
                         (1.7, 4.6),
                     ),
+                    against: Vec::new(),
                 }];
             }
             let e = est.estimate(&blobs, &regions);

@@ -213,7 +213,8 @@ impl TargetLocator {
             .map(|(rs, cam)| {
                 let image = cam.project_sphere(&start, self.radius)?;
                 let radius = (image.area / std::f64::consts::PI).sqrt();
-                let rim = rim_near(rs, image.centre, radius);
+                // Nothing counts as behind the target: its depth is what is being found.
+                let rim = rim_near(rs, image.centre, radius, |_| false);
                 (!rim.is_empty()).then_some(SphereView::Rim(rim))
             })
             .collect();
@@ -306,6 +307,7 @@ mod tests {
             },
             max_radius: pixels.iter().map(|p| (p - mean).norm()).fold(0.0, f64::max),
             rim,
+            against: Vec::new(),
         }
     }
 
@@ -332,6 +334,7 @@ mod tests {
             },
             max_radius: half * std::f64::consts::SQRT_2,
             rim,
+            against: Vec::new(),
         }
     }
 

@@ -303,6 +303,10 @@ pub struct Region {
     /// own outline is seen, rather than next to another marker colour, a dark link in front of it
     /// or the frame's edge.
     pub rim: Vec<Vector2<f64>>,
+    /// Centres (px) of its edge pixels next to exactly one other palette colour (and to nothing
+    /// else that is not its own colour), with that colour's index: where it meets another
+    /// object. When that object is behind it, this is its own outline too.
+    pub against: Vec<(Vector2<f64>, usize)>,
 }
 
 /// Pixels per run tested at once for one exact colour in [`Segmenter::segment`].
@@ -442,6 +446,7 @@ impl Segmenter {
             let mut max_r2: f64 = 0.0;
             let mut bounds = [u32::MAX, u32::MAX, 0, 0];
             let mut rim = Vec::new();
+            let mut against = Vec::new();
             for &(x, y) in &pixels {
                 let (du, dv) = (x as f64 - mu, y as f64 - mv);
                 m[0] += du * du;
@@ -464,8 +469,25 @@ impl Segmenter {
                 let occluded = neighbours
                     .iter()
                     .any(|n| matches!(n, Some((c, dark)) if (*c != 0 && *c != class) || (*c == 0 && *dark)));
+                let centre = Vector2::new(u as f64 + 0.5, v as f64 + 0.5);
                 if free && framed && !occluded {
-                    rim.push(Vector2::new(u as f64 + 0.5, v as f64 + 0.5));
+                    rim.push(centre);
+                } else if framed && !free {
+                    // Next to one other colour only (no background, nothing dark)?
+                    let mut other = None;
+                    let mut single = true;
+                    for &(c, dark) in neighbours.iter().flatten() {
+                        if c == class {
+                            continue;
+                        }
+                        if c == 0 || dark || other.is_some_and(|o| o != c) {
+                            single = false;
+                        }
+                        other = Some(c);
+                    }
+                    if let (true, Some(c)) = (single, other) {
+                        against.push((centre, c as usize - 1));
+                    }
                 }
             }
             regions.push(Region {
@@ -477,6 +499,7 @@ impl Segmenter {
                 },
                 max_radius: max_r2.sqrt(),
                 rim,
+                against,
             });
         }
         regions.sort_by_key(|r| std::cmp::Reverse(r.blob.area));
@@ -702,6 +725,32 @@ mod tests {
         assert!(
             yellow.centroid.x < 50.0,
             "the hidden part pulls yellow's centroid away"
+        );
+        // Where they meet: blue's edge against yellow (colour 1) is blue's own outline; yellow's
+        // edge against blue (colour 2) is not yellow's, and is not on its free rim either.
+        let data = frame(100, 100, &discs);
+        let blue_region = &s.regions(&data, 100, 100, 2, &blue).unwrap()[0];
+        let yellow_region = &s.regions(&data, 100, 100, 1, &yellow).unwrap()[0];
+        assert!(blue_region.against.len() > 10, "{:?}", blue_region.against);
+        for (p, k) in &blue_region.against {
+            assert_eq!(*k, 1);
+            assert!(
+                ((p - Vector2::new(62.0, 50.0)).norm() - 8.0).abs() < 1.0,
+                "{p}"
+            );
+            assert!((p - Vector2::new(50.0, 50.0)).norm() < 15.5, "{p}");
+        }
+        assert!(yellow_region.against.iter().all(|(_, k)| *k == 2));
+        assert!(
+            yellow_region
+                .rim
+                .iter()
+                .all(|p| (p - Vector2::new(62.0, 50.0)).norm() > 9.0)
+        );
+        let blue_outline = blue_region.rim.len() + blue_region.against.len();
+        assert!(
+            blue_outline > 40,
+            "whole outline, free or against yellow: {blue_outline}"
         );
     }
 

@@ -41,19 +41,28 @@ pub enum SphereView {
 /// How far (px) a predicted image centre may be off for [`rim_near`].
 pub const NEAR_MARGIN_PX: f64 = 3.0;
 
-/// The free rim of a sphere whose image is predicted as a disc of `radius` px about `centre`, from
+/// The rim of a sphere whose image is predicted as a disc of `radius` px about `centre`, from
 /// the regions of its colour: every region whose centroid lies on that disc (give or take
 /// [`NEAR_MARGIN_PX`]) is a piece of it (a link in front may cut it in pieces; another object of the
-/// colour beside it lies off the disc).
+/// colour beside it lies off the disc). Its free rim, and its edge against any palette colour `k`
+/// for which `behind(k)` (an object behind it, so the edge is its own outline).
 pub fn rim_near(
     regions: &[crate::vision::Region],
     centre: Vector2<f64>,
     radius: f64,
+    behind: impl Fn(usize) -> bool,
 ) -> Vec<Vector2<f64>> {
     regions
         .iter()
         .filter(|r| (r.blob.centroid - centre).norm() <= radius + NEAR_MARGIN_PX)
-        .flat_map(|r| r.rim.iter().copied())
+        .flat_map(|r| {
+            r.rim.iter().copied().chain(
+                r.against
+                    .iter()
+                    .filter(|(_, k)| behind(*k))
+                    .map(|(p, _)| *p),
+            )
+        })
         .collect()
 }
 
