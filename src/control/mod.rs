@@ -81,6 +81,8 @@ const GATE_M: f64 = 0.4;
 const GATE_WINDOW_S: f64 = 1.0;
 /// Observations kept for the fit (s before the newest).
 const TRACK_WINDOW_S: f64 = 1.5;
+/// Observations kept for the fit at least, however old (half a second of sightings at 30 Hz).
+const TRACK_MIN_KEPT: usize = 15;
 /// The fitted acceleration is carried this long past the last observation (s); after that the
 /// target goes on at the velocity it then has (an acceleration fitted over 1.5 s, carried much
 /// further, runs away), up to [`MAX_EXTRAPOLATION_S`].
@@ -102,10 +104,13 @@ impl TargetTrack {
             return;
         }
         self.seen.push_back((t, p));
-        while self
-            .seen
-            .front()
-            .is_some_and(|(t0, _)| *t0 < t - TRACK_WINDOW_S)
+        // The last TRACK_WINDOW_S of sightings, but never fewer than TRACK_MIN_KEPT: a sighting
+        // after a long gap must not wipe the motion the track had before it.
+        while self.seen.len() > TRACK_MIN_KEPT
+            && self
+                .seen
+                .front()
+                .is_some_and(|(t0, _)| *t0 < t - TRACK_WINDOW_S)
         {
             self.seen.pop_front();
         }
@@ -482,12 +487,33 @@ impl JacobianController {
     ) -> Vec<f64> {
         let n = q_now.len();
         let gain = self.config.gain;
+        let mut error: Vec<f64> = (0..n)
+            .map(|i| {
+                if self.config.frozen[i] {
+                    0.0
+                } else {
+                    solution_now[i] - q_now[i]
+                }
+            })
+            .collect();
+        if self.redundant() {
+            // Only the part of the error that moves the end effector is taken from the estimate;
+            // along the self-motion the reference goes to the solution by itself. Feeding back
+            // the estimate's noise there (the direction the images see least well) set the arm
+            // swinging.
+            let task = self.task_part(q_now, &error);
+            let to_solution: Vec<f64> = (0..n).map(|i| solution_now[i] - r_now[i]).collect();
+            let task_of_reference = self.task_part(q_now, &to_solution);
+            error = (0..n)
+                .map(|i| task[i] + to_solution[i] - task_of_reference[i])
+                .collect();
+        }
         let mut dq: Vec<f64> = (0..n)
             .map(|i| {
                 if self.config.frozen[i] {
                     0.0
                 } else {
-                    (solution_next[i] - solution_now[i]) + gain * (solution_now[i] - q_now[i])
+                    (solution_next[i] - solution_now[i]) + gain * error[i]
                 }
             })
             .collect();
@@ -507,6 +533,35 @@ impl JacobianController {
             })
             .fold(1.0, f64::min);
         dq.iter().map(|d| d * scale).collect()
+    }
+
+    /// The projection of a joint motion `dq` at `q` onto the motions that move the end effector
+    /// (the row space of the damped Jacobian of the free joints): `J^T (J J^T + l^2 I)^-1 J dq`.
+    fn task_part(&self, q: &[f64], dq: &[f64]) -> Vec<f64> {
+        let n = q.len();
+        let mut columns = vec![Vector3::zeros(); n];
+        self.kinematics
+            .point_and_jacobian(q, self.kinematics.end_effector_point(), &mut columns);
+        let free: Vec<usize> = (0..n).filter(|&i| !self.config.frozen[i]).collect();
+        let mut a: Matrix3<f64> = Matrix3::identity() * self.config.damping.powi(2);
+        let mut moved = Vector3::zeros();
+        for &i in &free {
+            a += columns[i] * columns[i].transpose();
+            moved += columns[i] * dq[i];
+        }
+        let Some(y) = a.try_inverse().map(|inverse| inverse * moved) else {
+            return dq.to_vec();
+        };
+        (0..n)
+            .map(|i| {
+                if self.config.frozen[i] {
+                    0.0
+                } else {
+                    let v = columns[i].dot(&y);
+                    if v.is_finite() { v } else { 0.0 }
+                }
+            })
+            .collect()
     }
 
     /// Whether more joints are free than the three position coordinates, and the null space pulls.
@@ -817,6 +872,12 @@ mod tests {
         assert!(moving > 0.3, "moved {moving} m in the last 0.5 s");
         let error = (track.predict(5.0).expect("tracked") - path(5.0)).norm();
         assert!(error < 0.5, "predicted 3 s ahead {error} m off");
+        // One sighting after a gap longer than the window keeps the motion from before it.
+        let mut after_gap = track.clone();
+        let seen_at = after_gap.predict(3.8).expect("tracked");
+        after_gap.observe(3.8, seen_at);
+        let moving = (after_gap.predict(4.3).expect("tracked") - seen_at).norm();
+        assert!(moving > 0.3, "after the gap: moved {moving} m in 0.5 s");
         // Had the stray sighting counted, the prediction would be pulled far off.
         let mut fooled = track.clone();
         fooled
