@@ -35,6 +35,11 @@ pub struct ControllerConfig {
     /// of the target's own motion (0 to 1): below 1, so that the motors' lag and the frames'
     /// latency do not make the loop ring.
     pub gain: f64,
+    /// Fraction of the arm's lag behind its reference, as the estimate sees it, that is fed back
+    /// (0 to 1): 1 corrects the lag at the full `gain`, which rang on a slow arm (all four joints
+    /// free, reaching out, the motors at their torque limit); lower corrects steady offsets
+    /// while the reference leads.
+    pub estimate_gain: f64,
     /// Damping `l` of the least-squares step (m): keeps steps finite at singular poses.
     pub damping: f64,
     /// Per control period, the largest move of a joint away from its limits through the null space,
@@ -52,6 +57,7 @@ impl ControllerConfig {
         Self {
             frozen,
             gain: 0.35,
+            estimate_gain: 0.3,
             damping: 0.05,
             null_space_gain: 0.02,
             velocity_limits: robot
@@ -487,27 +493,23 @@ impl JacobianController {
     ) -> Vec<f64> {
         let n = q_now.len();
         let gain = self.config.gain;
-        let mut error: Vec<f64> = (0..n)
-            .map(|i| {
-                if self.config.frozen[i] {
-                    0.0
-                } else {
-                    solution_now[i] - q_now[i]
-                }
-            })
+        let free = |i: usize, v: f64| if self.config.frozen[i] { 0.0 } else { v };
+        // How far the reference is from the solution, and how far the arm (as seen) is behind
+        // the reference: the motors' lag and any steady offset, which the estimate corrects.
+        let to_solution: Vec<f64> = (0..n)
+            .map(|i| free(i, solution_now[i] - r_now[i]))
             .collect();
+        let mut lag: Vec<f64> = (0..n).map(|i| free(i, r_now[i] - q_now[i])).collect();
         if self.redundant() {
-            // Only the part of the error that moves the end effector is taken from the estimate;
-            // along the self-motion the reference goes to the solution by itself. Feeding back
-            // the estimate's noise there (the direction the images see least well) set the arm
-            // swinging.
-            let task = self.task_part(q_now, &error);
-            let to_solution: Vec<f64> = (0..n).map(|i| solution_now[i] - r_now[i]).collect();
-            let task_of_reference = self.task_part(q_now, &to_solution);
-            error = (0..n)
-                .map(|i| task[i] + to_solution[i] - task_of_reference[i])
-                .collect();
+            // Only the part of the lag that moves the end effector: along the self-motion the
+            // arm has no task, and feeding back the estimate's noise there (the direction the
+            // images see least well) set the arm swinging.
+            lag = self.task_part(q_now, &lag);
         }
+        let estimate_gain = self.config.estimate_gain;
+        let error: Vec<f64> = (0..n)
+            .map(|i| to_solution[i] + estimate_gain * lag[i])
+            .collect();
         let mut dq: Vec<f64> = (0..n)
             .map(|i| {
                 if self.config.frozen[i] {
