@@ -358,7 +358,7 @@ pub fn run(options: &RunOptions) -> Result<Summary, RunError> {
     if let Some(fk) = &summary.fk_check {
         report::write_fk_table(&options.out.join("fk_table.csv"), &robot, fk)?;
     }
-    report::write_tracking_plot(&options.out.join("plots"), &robot, &record.rows)?;
+    report::write_tracking_plot(&options.out.join("plots"), &robot, &frozen, &record.rows)?;
     report::write_timeseries(
         &options.out.join("timeseries.csv"),
         &robot,

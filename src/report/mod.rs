@@ -380,10 +380,12 @@ pub fn tracking(
 }
 
 /// Writes `plots/tracking.png`: x, y and z of the target and the end effector, true and as vision
-/// saw them, and the distance between the true ones.
+/// saw them, and the distance between the true ones; the spans of time the target is in reach
+/// (with the `frozen` joints held at 0) shaded.
 pub fn write_tracking_plot(
     dir: &Path,
     robot: &RobotDescription,
+    frozen: &[bool],
     rows: &[RecordRow],
 ) -> Result<Option<std::path::PathBuf>, ReportError> {
     if !rows.iter().any(|r| r.control.is_some()) {
@@ -477,12 +479,35 @@ pub fn write_tracking_plot(
         }],
         symmetric: false,
     });
+    // Spans of rows with the target in reach, as the tracking figures count them.
+    let mut spans: Vec<(f64, f64)> = Vec::new();
+    let mut open: Option<f64> = None;
+    for r in rows {
+        let reach = r
+            .target
+            .is_some_and(|t| is_reachable(&k, &Point3::from(t), frozen));
+        match (reach, open) {
+            (true, None) => open = Some(r.time),
+            (false, Some(start)) => {
+                spans.push((start, r.time));
+                open = None;
+            }
+            _ => {}
+        }
+    }
+    if let (Some(start), Some(last)) = (open, rows.last()) {
+        spans.push((start, last.time));
+    }
     let path = dir.join("tracking.png");
-    plots::plot_panels(
+    plots::plot_panels_shaded(
         &path,
         "Target vs end effector, frame of joint1 (controller works from vision only)",
         &time,
         &panels,
+        Some(plots::Shade {
+            label: "target in reach",
+            spans: &spans,
+        }),
     )?;
     Ok(Some(path))
 }

@@ -147,12 +147,31 @@ pub fn plot_joint(path: &Path, series: &JointSeries) -> Result<(), ReportError> 
     )
 }
 
+/// Spans of time shaded behind every panel, with a legend label.
+pub struct Shade<'a> {
+    /// Legend label, e.g. `target in reach`.
+    pub label: &'a str,
+    /// (start, end) times.
+    pub spans: &'a [(f64, f64)],
+}
+
 /// Writes a PNG of panels stacked over one time axis, each with labelled axes and a legend.
 pub fn plot_panels(
     path: &Path,
     title: &str,
     time: &[f64],
     panels: &[Panel],
+) -> Result<(), ReportError> {
+    plot_panels_shaded(path, title, time, panels, None)
+}
+
+/// As [`plot_panels`], with spans of time shaded behind the lines of every panel.
+pub fn plot_panels_shaded(
+    path: &Path,
+    title: &str,
+    time: &[f64],
+    panels: &[Panel],
+    shade: Option<Shade>,
 ) -> Result<(), ReportError> {
     register_font();
     let err = |e| plot_error(path, e);
@@ -190,6 +209,21 @@ pub fn plot_panels(
             .y_desc(panel.y_desc)
             .draw()
             .map_err(err)?;
+        if let Some(shade) = &shade {
+            let colour = RGBColor(215, 240, 215);
+            chart
+                .draw_series(
+                    shade
+                        .spans
+                        .iter()
+                        .map(|&(a, b)| Rectangle::new([(a, lo), (b, hi)], colour.filled())),
+                )
+                .map_err(err)?
+                .label(shade.label)
+                .legend(move |(x, y)| {
+                    Rectangle::new([(x, y - 5), (x + 20, y + 5)], colour.filled())
+                });
+        }
         for l in &panel.lines {
             let style = ShapeStyle::from(&l.colour).stroke_width(l.width);
             line(path, &mut chart, time, l.values, style, l.label)?;
