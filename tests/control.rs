@@ -52,7 +52,8 @@ fn the_end_effector_follows_the_target_it_sees() {
     assert_eq!(t.reachable_frames, t.frames, "the whole circle is in reach");
     // The arm starts 4.7 m from the target. Once on it, the end effector's marker hides the
     // target from camera1, so the target's depth along that camera's view comes from the motion
-    // model alone: measured 0.11 m RMS here, short of the 0.02 m goal (see the README).
+    // model alone: measured 0.10 m RMS here (0.14 m with the box), short of the 0.02 m
+    // goal (see the README).
     assert!(t.rms_reachable_m <= 0.15, "RMS {} m", t.rms_reachable_m);
     assert!(t.max_reachable_m <= 0.3, "max {} m", t.max_reachable_m);
     // Joint2 stays frozen, every command is finite and within the limits.
@@ -71,6 +72,7 @@ fn vision_follows_the_sphere_not_the_box_beside_it() {
     // Every position vision gave for the target is the sphere's, and every line of sight (seen by
     // one camera) passes through the sphere, never the box (1.4 m away).
     let mut seen = 0;
+    let (mut both, mut rows) = (0, 0);
     for row in &record.rows {
         let (Some(truth), Some(target)) = (row.target, &row.target_seen) else {
             continue;
@@ -94,9 +96,19 @@ fn vision_follows_the_sphere_not_the_box_beside_it() {
                 row.time
             );
         }
-        // Both orange objects were in view as separate regions in at least one camera.
-        assert!(target.sightings.iter().any(|s| s.regions >= 2) || row.time < 0.1);
+        // The box is always in view (an orange region in at least one camera); the sphere too,
+        // as a region of its own, except while the end effector hides it from both cameras.
+        assert!(target.sightings.iter().any(|s| s.regions >= 1) || row.time < 0.1);
+        if target.sightings.iter().any(|s| s.regions >= 2) {
+            both += 1;
+        }
+        rows += 1;
     }
+    eprintln!("both orange objects in view in {both} of {rows} frames");
+    assert!(
+        both * 2 > rows,
+        "sphere and box were seen apart in only {both} of {rows} frames"
+    );
     assert!(seen > 30, "the sphere was located in {seen} frames");
     let t = tracking(&robot, &[false, true, false, false], &record.rows, 4.0).expect("controlled");
     eprintln!("{t:#?}");
