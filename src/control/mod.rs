@@ -693,6 +693,29 @@ mod tests {
         (errors, c)
     }
 
+    /// The largest joint motion of the reference between 7 s and 10 s (rad).
+    fn moved_while_holding(c: &JacobianController) -> f64 {
+        c.reference(7.0)
+            .iter()
+            .zip(&c.reference(10.0))
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0, f64::max)
+    }
+
+    /// The closest the end effector gets to `target` with joint2 frozen (m), by IK from `start`.
+    fn closest_with_joint2_frozen(target: &Point3<f64>, start: &[f64]) -> f64 {
+        Kinematics::new(&robot())
+            .solve_ik(
+                target,
+                start,
+                &IkOptions {
+                    frozen: vec![1],
+                    ..IkOptions::default()
+                },
+            )
+            .residual
+    }
+
     fn spec_target(t: f64) -> Point3<f64> {
         use std::f64::consts::PI;
         // SPEC's path, in the frame of joint1 (world z = 0.5).
@@ -770,27 +793,11 @@ mod tests {
         // Below joint1's frame: out of reach with joint2 frozen (z >= 4 above joint1).
         let target = |_t: f64| Point3::new(3.0, 1.0, 3.0);
         let (errors, c) = run(&["joint2"], target, 10.0, 2.0 / 30.0);
-        let k = Kinematics::new(&robot());
-        let best = k
-            .solve_ik(
-                &target(0.0),
-                &[0.3, 0.0, 0.3, 0.3],
-                &IkOptions {
-                    frozen: vec![1],
-                    ..IkOptions::default()
-                },
-            )
-            .residual;
+        let best = closest_with_joint2_frozen(&target(0.0), &[0.3, 0.0, 0.3, 0.3]);
         let last = *errors.last().expect("ran");
         assert!(last - best < 0.01, "held at {last} m, closest is {best} m");
         // Over the last 3 s the reference stays still.
-        let a = c.reference(7.0);
-        let b = c.reference(10.0);
-        let moved = a
-            .iter()
-            .zip(&b)
-            .map(|(x, y)| (x - y).abs())
-            .fold(0.0, f64::max);
+        let moved = moved_while_holding(&c);
         assert!(moved < 1e-3, "moved {moved} rad while holding");
         assert_eq!(c.reference(10.0)[1], 0.0, "joint2 stays frozen");
     }
@@ -801,12 +808,7 @@ mod tests {
         // the closest pose is one of many, and the held arm must still not move.
         let target = |_t: f64| Point3::new(1.0, 1.0, 5.5);
         let (errors, c) = run(&[], target, 10.0, 2.0 / 30.0);
-        let moved = c
-            .reference(7.0)
-            .iter()
-            .zip(&c.reference(10.0))
-            .map(|(x, y)| (x - y).abs())
-            .fold(0.0, f64::max);
+        let moved = moved_while_holding(&c);
         assert!(moved < 1e-3, "moved {moved} rad while holding");
         let last = *errors.last().expect("ran");
         // The closest the arm gets: 4.25 m from joint2 (at z = 4.5), the target 2.06 m from it.
@@ -831,24 +833,10 @@ mod tests {
         let (errors, c) = run_from(&start, &["joint2"], target, 10.0, 2.0 / 30.0);
         let q = c.reference(10.0);
         assert!(q[0].abs() < FRAC_PI_2 + 0.3, "waits at joint1 {}", q[0]);
-        let best = Kinematics::new(&robot())
-            .solve_ik(
-                &target(0.0),
-                &start,
-                &IkOptions {
-                    frozen: vec![1],
-                    ..IkOptions::default()
-                },
-            )
-            .residual;
+        let best = closest_with_joint2_frozen(&target(0.0), &start);
         let last = *errors.last().expect("ran");
         assert!(last - best < 0.01, "held at {last} m, closest is {best} m");
-        let moved = c
-            .reference(7.0)
-            .iter()
-            .zip(&q)
-            .map(|(x, y)| (x - y).abs())
-            .fold(0.0, f64::max);
+        let moved = moved_while_holding(&c);
         assert!(moved < 1e-3, "moved {moved} rad while holding");
     }
 

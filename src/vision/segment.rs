@@ -754,6 +754,14 @@ mod tests {
         );
     }
 
+    /// The next number of a xorshift generator (a non-zero `state`).
+    fn xorshift(state: &mut u64) -> u64 {
+        *state ^= *state << 13;
+        *state ^= *state >> 7;
+        *state ^= *state << 17;
+        *state
+    }
+
     proptest::proptest! {
         #![proptest_config(proptest::prelude::ProptestConfig::with_cases(64))]
 
@@ -765,14 +773,7 @@ mod tests {
         ) {
             let s = Segmenter::new(&palette(), SegmentOptions::default());
             let mut state = seed | 1;
-            let data: Vec<u8> = (0..w * h * 4)
-                .map(|_| {
-                    state ^= state << 13;
-                    state ^= state >> 7;
-                    state ^= state << 17;
-                    state as u8
-                })
-                .collect();
+            let data: Vec<u8> = (0..w * h * 4).map(|_| xorshift(&mut state) as u8).collect();
             let blobs = s.segment(&data, w, h).unwrap();
             for b in blobs {
                 proptest::prop_assert!(b.centroid.iter().all(|c| c.is_finite()));
@@ -807,12 +808,7 @@ mod tests {
                 .chain([[158, 184, 217, 255], [136, 136, 136, 255]])
                 .collect();
             let mut state = seed | 1;
-            let mut next = || {
-                state ^= state << 13;
-                state ^= state >> 7;
-                state ^= state << 17;
-                state
-            };
+            let mut next = || xorshift(&mut state);
             let mut data = Vec::with_capacity((w * h * 4) as usize);
             while data.len() < (w * h * 4) as usize {
                 let len = 1 + next() % 40;
