@@ -35,6 +35,9 @@ pub const SEEN_WHOLE: f64 = 0.9;
 /// Weight, relative to a whole marker, of a partly hidden marker's centroid in the fit: biased by
 /// whatever hides it, but still worth keeping when few markers are seen whole.
 pub const PARTIAL_WEIGHT: f64 = 0.15;
+/// A partly hidden marker with too little free rim counts by its centroid only when at least this
+/// fraction of its expected area shows.
+pub const PARTIAL_CENTROID_MIN: f64 = 0.4;
 /// Below this ratio a marker counts as hidden.
 pub const SEEN_NONE: f64 = 0.05;
 
@@ -278,6 +281,14 @@ impl JointEstimator {
                             .filter(|rim| rim.len() >= MIN_RIM_PIXELS);
                         if let Some(rim) = &rim {
                             rims[c][m] = Some(rim.clone());
+                        }
+                        // With too little rim, the centroid of what shows: only if most of the
+                        // sphere shows. The centroid of a sliver lies up to a radius off the
+                        // centre's image, and pulled the fit further than it helped.
+                        let shown =
+                            predicted[c][m].map_or(0.0, |p| d.area as f64 / p.area.max(1.0));
+                        if rim.is_none() && shown < PARTIAL_CENTROID_MIN {
+                            continue;
                         }
                         observations.push(match rim {
                             Some(rim) => Observation::Rim {
@@ -588,6 +599,27 @@ mod tests {
         };
         let by_rim = run(true);
         let by_centroid = run(false);
+        // A sliver (a tenth of the disc) with too little rim: its centroid, 0.8 of a radius off the
+        // centre's image, is left out rather than pulling the fit.
+        let sliver = {
+            let (mut est, k, cameras, radii) = estimator([false, true, true, true]);
+            est.previous = q.to_vec();
+            let mut blobs = ideal_blobs(&k, &cameras, &radii, &q);
+            let red = 3;
+            let image = cameras[0]
+                .project_sphere(&k.marker_centres(&q)[red], radii[red])
+                .unwrap();
+            let r_px = (image.area / std::f64::consts::PI).sqrt();
+            blobs[0][red].area = (image.area * 0.1) as u64;
+            blobs[0][red].centroid = image.centre + Vector2::new(-0.8 * r_px, 0.0);
+            let e = est.estimate(&blobs, &vec![vec![Vec::new(); 4]; 2]);
+            assert_eq!(e.detections[0][red].visibility, Visibility::Partial);
+            e.q.iter()
+                .zip(&q)
+                .map(|(a, b)| (a - b).abs())
+                .fold(0.0, f64::max)
+        };
+        assert!(sliver < 2e-3, "with a sliver: {sliver} rad");
         assert!(by_rim < 2e-3, "by rim: {by_rim} rad");
         assert!(
             by_centroid > 2.0 * by_rim,
