@@ -22,7 +22,7 @@
 
 use std::collections::VecDeque;
 
-use nalgebra::{DMatrix, DVector, Matrix3, Point3, Vector3};
+use nalgebra::{DMatrix, Matrix3, Point3, Vector3};
 
 use crate::robot::{IkOptions, Kinematics, RobotDescription};
 
@@ -538,32 +538,39 @@ impl JacobianController {
     }
 
     /// The projection of a joint motion `dq` at `q` onto the motions that move the end effector
-    /// (the row space of the damped Jacobian of the free joints): `J^T (J J^T + l^2 I)^-1 J dq`.
+    /// (the row space of the damped Jacobian of the free joints): `J^T (J J^T + l^2 I)^-1 J dq`,
+    /// 0 for the frozen joints and wherever it is not finite; `dq` itself if `J J^T + l^2 I` is
+    /// singular.
     fn task_part(&self, q: &[f64], dq: &[f64]) -> Vec<f64> {
+        match self.task_projection(q, dq) {
+            Some(t) => t
+                .into_iter()
+                .map(|v| if v.is_finite() { v } else { 0.0 })
+                .collect(),
+            None => dq.to_vec(),
+        }
+    }
+
+    /// `J^T (J J^T + l^2 I)^-1 J dq` over the free joints at `q` (0 for the frozen ones), as
+    /// computed, finite or not; `None` if `J J^T + l^2 I` is singular.
+    fn task_projection(&self, q: &[f64], dq: &[f64]) -> Option<Vec<f64>> {
         let n = q.len();
         let mut columns = vec![Vector3::zeros(); n];
         self.kinematics
             .point_and_jacobian(q, self.kinematics.end_effector_point(), &mut columns);
-        let free: Vec<usize> = (0..n).filter(|&i| !self.config.frozen[i]).collect();
+        let free = |i: usize| !self.config.frozen[i];
         let mut a: Matrix3<f64> = Matrix3::identity() * self.config.damping.powi(2);
         let mut moved = Vector3::zeros();
-        for &i in &free {
+        for i in (0..n).filter(|&i| free(i)) {
             a += columns[i] * columns[i].transpose();
             moved += columns[i] * dq[i];
         }
-        let Some(y) = a.try_inverse().map(|inverse| inverse * moved) else {
-            return dq.to_vec();
-        };
-        (0..n)
-            .map(|i| {
-                if self.config.frozen[i] {
-                    0.0
-                } else {
-                    let v = columns[i].dot(&y);
-                    if v.is_finite() { v } else { 0.0 }
-                }
-            })
-            .collect()
+        let y = a.try_inverse()? * moved;
+        Some(
+            (0..n)
+                .map(|i| if free(i) { columns[i].dot(&y) } else { 0.0 })
+                .collect(),
+        )
     }
 
     /// Whether more joints are free than the three position coordinates, and the null space pulls.
@@ -575,49 +582,39 @@ impl JacobianController {
     /// free joint towards the middle of its range: the null space of the damped Jacobian at `q`.
     fn null_space_pull(&self, q: &[f64]) -> Vec<f64> {
         let n = q.len();
-        let mut columns = vec![Vector3::zeros(); n];
-        self.kinematics
-            .point_and_jacobian(q, self.kinematics.end_effector_point(), &mut columns);
         let free: Vec<usize> = (0..n).filter(|&i| !self.config.frozen[i]).collect();
-        let mut out = vec![0.0; n];
-        let j = DMatrix::from_fn(3, free.len(), |r, c| columns[free[c]][r]);
-        let mut a: Matrix3<f64> = Matrix3::identity() * self.config.damping.powi(2);
-        for &i in &free {
-            a += columns[i] * columns[i].transpose();
-        }
-        let Some(inverse) = a.try_inverse() else {
-            return out;
-        };
-        let inverse = DMatrix::from_fn(3, 3, |r, c| inverse[(r, c)]);
-        let pseudo = j.transpose() * inverse;
         // Down the gradient of sum(1 / (1 - u^2)), u = (q - mid) / half range: 1 at mid-range,
         // without bound at a limit, so the joints nearest their limits pull hardest. The whole pull
         // is scaled so that no joint moves by more than `null_space_gain` of its half range.
-        let mut pull = DVector::from_fn(free.len(), |k, _| {
-            let (lo, hi) = self.limits[free[k]];
+        let mut pull = vec![0.0; n];
+        for &i in &free {
+            let (lo, hi) = self.limits[i];
             let half = (0.5 * (hi - lo)).max(1e-6);
-            let u = ((q[free[k]] - 0.5 * (lo + hi)) / half).clamp(-0.999, 0.999);
+            let u = ((q[i] - 0.5 * (lo + hi)) / half).clamp(-0.999, 0.999);
             // The gradient itself (d/dq, not d/du): projected, it is then a descent direction.
-            -2.0 * u / (1.0 - u * u).powi(2) / half
-        });
-        let largest = (0..free.len())
-            .map(|k| {
-                let (lo, hi) = self.limits[free[k]];
-                pull[k].abs() / (0.5 * (hi - lo)).max(1e-6)
+            pull[i] = -2.0 * u / (1.0 - u * u).powi(2) / half;
+        }
+        let largest = free
+            .iter()
+            .map(|&i| {
+                let (lo, hi) = self.limits[i];
+                pull[i].abs() / (0.5 * (hi - lo)).max(1e-6)
             })
             .fold(0.0, f64::max);
         if largest > 0.0 {
-            pull *= self.config.null_space_gain / largest.max(1.0);
+            let scale = self.config.null_space_gain / largest.max(1.0);
+            pull.iter_mut().for_each(|p| *p *= scale);
         }
-        let projected = (DMatrix::identity(free.len(), free.len()) - &pseudo * &j) * pull;
-        for (k, &i) in free.iter().enumerate() {
-            out[i] = if projected[k].is_finite() {
-                projected[k]
-            } else {
-                0.0
-            };
-        }
-        out
+        // What is left of the pull once its part that moves the end effector is taken away.
+        let Some(task) = self.task_projection(q, &pull) else {
+            return vec![0.0; n];
+        };
+        (0..n)
+            .map(|i| {
+                let v = pull[i] - task[i];
+                if v.is_finite() { v } else { 0.0 }
+            })
+            .collect()
     }
 }
 
