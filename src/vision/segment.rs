@@ -240,6 +240,8 @@ impl Segmenter {
                     }
                 }
             }
+            // The pixels past the last whole run, one by one (runs of a fixed length keep the
+            // compare above vectorised; folding these into a shorter last run halved the speed).
             for (i, px) in row[4 * tail_start..].chunks_exact(4).enumerate() {
                 let class = self.class_at(px) as usize;
                 if class != 0 {
