@@ -69,8 +69,9 @@ fn the_end_effector_follows_the_target_it_sees() {
 fn vision_follows_the_sphere_not_the_box_beside_it() {
     let robot = RobotDescription::default_robot();
     let record = follow(circling(true), 10.0);
-    // Every position vision gave for the target is the sphere's, and every line of sight (seen by
-    // one camera) passes through the sphere, never the box (1.4 m away).
+    // Every position vision gave for the target is the sphere's, and every measurement of pieces of
+    // it (one camera, or short arcs) is the sphere's in the directions it measures, never the box's
+    // (1.4 m away).
     let mut seen = 0;
     let (mut both, mut rows) = (0, 0);
     for row in &record.rows {
@@ -87,12 +88,12 @@ fn vision_follows_the_sphere_not_the_box_beside_it() {
                 row.time
             );
         }
-        if let Some((o, d)) = target.ray {
+        if let (None, Some(m)) = (target.position, target.measurement) {
             seen += 1;
-            let off_line = (truth - o).cross(&d).norm();
+            let off = m.measured_distance(&truth);
             assert!(
-                off_line < 0.05,
-                "at {} s the line of sight missed by {off_line} m",
+                off < 0.05,
+                "at {} s a piece of the target was measured {off} m off",
                 row.time
             );
         }

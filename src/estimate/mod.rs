@@ -16,7 +16,9 @@ pub mod target;
 use nalgebra::{DMatrix, DVector, Point3, Vector2, Vector3};
 
 use crate::robot::{Kinematics, RobotDescription};
-use crate::vision::sphere::{RIM_WEIGHT, SphereView, locate_sphere, rim_near, rim_residual};
+use crate::vision::sphere::{
+    NEAR_MARGIN_PX, RIM_WEIGHT, SphereView, locate_sphere, rim_near, rim_residual,
+};
 use crate::vision::{Blob, CameraCalibration, Region, SphereImage};
 
 /// How much of a marker a camera sees, from its blob's area against the area expected there.
@@ -191,6 +193,16 @@ impl JointEstimator {
         }
     }
 
+    /// Each marker's centre at joint angles `q`, robot frame (m).
+    pub fn marker_centres(&self, q: &[f64]) -> Vec<Point3<f64>> {
+        self.kinematics.marker_centres(q)
+    }
+
+    /// Each marker's radius (m), from the robot description.
+    pub fn marker_radii(&self) -> &[f64] {
+        &self.radii
+    }
+
     /// Where each marker's sphere appears in each camera at `q`: per camera, per marker.
     fn predict(&self, q: &[f64]) -> Vec<Vec<Option<SphereImage>>> {
         let centres = self.kinematics.marker_centres(q);
@@ -275,6 +287,7 @@ impl JointEstimator {
                                     regions.get(c)?.get(m)?,
                                     image.centre,
                                     radius,
+                                    NEAR_MARGIN_PX,
                                     behind,
                                 ))
                             })

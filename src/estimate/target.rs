@@ -13,18 +13,66 @@ use nalgebra::{Matrix3, Point3, Vector2, Vector3};
 
 use crate::vision::camera::triangulate;
 use crate::vision::sphere::{
-    MAX_REPROJECTION_PX, MAX_RIM_RMS_PX, MIN_RIM, MIN_RIM_SECTORS, SphereView, locate_sphere,
+    CENTRE_SIGMA_PX, MAX_REPROJECTION_PX, MAX_RIM_RMS_PX, MEASURE_PULL, MIN_RIM, MIN_RIM_SECTORS,
+    MIN_VIEW_RIM, NEAR_MARGIN_PX, SphereMeasurement, SphereView, locate_sphere, measure_sphere,
     rim_near, sectors,
 };
 use crate::vision::{CameraCalibration, Region};
 
-/// A line of sight from one camera is reported only if it passes this close (m) to where the
-/// target was last located.
-pub const RAY_GATE_M: f64 = 0.5;
+/// How far (px) the target's image may lie from where its predicted position puts it, for the
+/// pieces of it that [`TargetLocator::locate`] measures when it cannot locate it whole: about 0.4 m
+/// at the cameras' distance, less than the distractor box's offset.
+pub const PREDICTED_MARGIN_PX: f64 = 10.0;
+
+/// Where vision puts the target when nothing of it shows in one camera but a marker's disc lies
+/// where it was predicted: behind that disc, its image centre within the difference of the two
+/// image radii of the disc's centre. Taken as spread evenly over that disc (a standard deviation
+/// of half its radius), and never tighter than this (px).
+pub const HIDDEN_MIN_SLACK_PX: f64 = 1.0;
+
+/// The markers as the joint estimate has them: the end effector's marker hides the target when
+/// the end effector is on it, and a marker's edge against the target is the target's outline where
+/// the marker lies behind it.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct MarkerScene {
+    /// Each marker's centre, robot frame (m), in palette order.
+    pub centres: Vec<Point3<f64>>,
+    /// Each marker's radius (m).
+    pub radii: Vec<f64>,
+    /// Per camera, per marker: its image disc (centre, radius; px) where it was seen whole.
+    pub discs: Vec<Vec<Option<(Vector2<f64>, f64)>>>,
+}
+
+/// How one camera's image counted for the target in one frame pair.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum TargetSeen {
+    /// Its outline counted in locating it with the other camera.
+    Located,
+    /// Pieces of its outline near the prediction counted.
+    Piece,
+    /// Nothing of it showed near the prediction, and a marker's disc there hides it.
+    Behind,
+    /// Nothing counted.
+    Unseen,
+}
+
+impl TargetSeen {
+    /// A short lowercase name for reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            TargetSeen::Located => "located",
+            TargetSeen::Piece => "piece",
+            TargetSeen::Behind => "behind",
+            TargetSeen::Unseen => "unseen",
+        }
+    }
+}
 
 /// What one camera made of the target.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct TargetSighting {
+    /// How this image counted.
+    pub seen: TargetSeen,
     /// Image centre (px) of the circle taken for the sphere, if one fitted.
     pub centre: Option<Vector2<f64>>,
     /// RMS distance (px) of its rim from that circle.
@@ -38,9 +86,10 @@ pub struct TargetSighting {
 pub struct TargetObservation {
     /// The sphere's centre, robot frame (m), when both cameras saw enough of it and agree.
     pub position: Option<Point3<f64>>,
-    /// When only one camera saw it: the line its centre lies on (origin, unit direction), robot
-    /// frame. Its depth along the line is left to whoever tracks the target over time.
-    pub ray: Option<(Point3<f64>, Vector3<f64>)>,
+    /// What the images measure of its centre, with how well each direction is measured: the
+    /// position's fit when there is one, else whatever pieces of its outline show near where it
+    /// was predicted (one camera measures only the two directions across its line of sight).
+    pub measurement: Option<SphereMeasurement>,
     /// Per camera: what was seen.
     pub sightings: Vec<TargetSighting>,
 }
@@ -138,14 +187,21 @@ impl TargetLocator {
             .min_by(|a, b| a.rms.total_cmp(&b.rms))
     }
 
-    /// The target from each camera's orange regions (in camera order).
-    pub fn locate(&mut self, regions: &[Vec<Region>]) -> TargetObservation {
+    /// The target from each camera's orange regions (in camera order), where whoever tracks it
+    /// predicts it for these frames (if anywhere) and the markers as the joint estimate has them.
+    pub fn locate(
+        &mut self,
+        regions: &[Vec<Region>],
+        predicted: Option<Point3<f64>>,
+        markers: &MarkerScene,
+    ) -> TargetObservation {
         let n = regions.len().min(self.cameras.len());
-        // Circles fitted in each image alone: of the image size where the target was last seen,
-        // or else (never seen, or seen long ago at another depth) of any size.
+        let near = predicted.or(self.last);
+        // Circles fitted in each image alone: of the image size where the target is predicted or
+        // was last seen, or else (never seen, or seen long ago at another depth) of any size.
         let fits: Vec<Option<CircleFit>> = (0..n)
             .map(|c| {
-                let expected = self.last.and_then(|p| self.image_radius(c, &p));
+                let expected = near.and_then(|p| self.image_radius(c, &p));
                 Self::best_fit(&regions[c], expected)
                     .or_else(|| expected.and_then(|_| Self::best_fit(&regions[c], None)))
             })
@@ -153,31 +209,32 @@ impl TargetLocator {
         // A start: both circles triangulated, or else where the target was last seen. Then the
         // sphere's centre fitted to the free rims in both images at once, so that a short arc in
         // one image (the arm hiding most of the sphere there) still counts.
-        let start = self.triangulate(&fits).or(self.last);
-        let joint = start.and_then(|s| self.fit_rims(&regions[..n], s));
+        let start = self.triangulate(&fits).or(near);
+        let joint = start.and_then(|s| self.fit_rims(&regions[..n], s, markers));
         let position = joint.as_ref().map(|(p, _)| *p);
         if position.is_some() {
             self.last = position;
         }
-        // Seen by one camera only (the arm hides it from the other, as it does whenever the end
-        // effector is on it): the line of sight through its image centre.
-        // It must pass near where the target was last located: a box corner can pass for the
-        // sphere's outline in one image, but not there.
-        let ray = match (position, fits.iter().flatten().count()) {
-            (None, 1) => fits
-                .iter()
-                .zip(&self.cameras)
-                .find_map(|(f, cam)| f.map(|f| cam.back_project(&f.centre)))
-                .map(|(o, d)| (o, d.into_inner()))
-                .filter(|(o, d)| {
-                    self.last
-                        .is_none_or(|last| (last - o).cross(d).norm() <= RAY_GATE_M)
-                }),
-            _ => None,
+        // What the pieces that show measure: the position's fit, or else (the arm hides most of
+        // the sphere, as it does whenever the end effector is on it) the outline near where the
+        // target is predicted, in one camera or both. Only near the prediction: a box corner can
+        // pass for a piece of the sphere's outline, but not there.
+        let (measurement, seen) = match (&joint, predicted) {
+            (Some((p, rms)), _) => (
+                self.measure(&regions[..n], *p, markers),
+                rms.iter()
+                    .map(|r| match r {
+                        Some(_) => TargetSeen::Located,
+                        None => TargetSeen::Unseen,
+                    })
+                    .collect(),
+            ),
+            (None, Some(p)) => self.measure_pieces(&regions[..n], p, markers),
+            (None, None) => (None, Vec::new()),
         };
         TargetObservation {
             position,
-            ray,
+            measurement,
             sightings: (0..regions.len())
                 .map(|c| {
                     let (centre, rms) = match &joint {
@@ -191,6 +248,7 @@ impl TargetLocator {
                         None => (None, None),
                     };
                     TargetSighting {
+                        seen: seen.get(c).copied().unwrap_or(TargetSeen::Unseen),
                         centre,
                         rim_rms_px: rms,
                         regions: regions[c].len(),
@@ -200,25 +258,140 @@ impl TargetLocator {
         }
     }
 
+    /// Per camera, the outline of the regions on the sphere's image at `near`, give or take
+    /// `margin` px: their free rim, and their edges against markers wholly behind a sphere at
+    /// `near` (one that may cut into it, as the end effector's does, may be in front at the edge).
+    fn views(
+        &self,
+        regions: &[Vec<Region>],
+        near: Point3<f64>,
+        margin: f64,
+        markers: &MarkerScene,
+    ) -> Vec<Option<SphereView>> {
+        regions
+            .iter()
+            .zip(&self.cameras)
+            .map(|(rs, cam)| {
+                let image = cam.project_sphere(&near, self.radius)?;
+                let radius = (image.area / std::f64::consts::PI).sqrt();
+                let depth = (near - cam.position).norm();
+                let behind = |k: usize| match (markers.centres.get(k), markers.radii.get(k)) {
+                    (Some(c), Some(r)) => (c - cam.position).norm() > depth + self.radius + r,
+                    _ => false,
+                };
+                let rim = rim_near(rs, image.centre, radius, margin, behind);
+                (!rim.is_empty()).then_some(SphereView::Rim(rim))
+            })
+            .collect()
+    }
+
     /// The sphere's centre fitted (from `start`) to the free rim of the region near its image in
     /// each camera (see [`locate_sphere`]), with each camera's RMS rim distance (px).
     fn fit_rims(
         &self,
         regions: &[Vec<Region>],
         start: Point3<f64>,
+        markers: &MarkerScene,
     ) -> Option<(Point3<f64>, Vec<Option<f64>>)> {
-        let views: Vec<Option<SphereView>> = regions
+        locate_sphere(
+            &self.cameras,
+            &self.views(regions, start, NEAR_MARGIN_PX, markers),
+            self.radius,
+            start,
+        )
+    }
+
+    /// What the pieces of the target near its predicted position `predicted` measure (see
+    /// [`measure_sphere`]) and, in each camera where nothing of it shows there, the marker disc it
+    /// hides behind.
+    fn measure_pieces(
+        &self,
+        regions: &[Vec<Region>],
+        predicted: Point3<f64>,
+        markers: &MarkerScene,
+    ) -> (Option<SphereMeasurement>, Vec<TargetSeen>) {
+        let views = self.views(regions, predicted, PREDICTED_MARGIN_PX, markers);
+        let shows = |v: &Option<SphereView>| match v {
+            Some(SphereView::Rim(rim)) => rim.len() >= MIN_VIEW_RIM,
+            Some(SphereView::Centre(_)) => true,
+            None => false,
+        };
+        let mut parts = Vec::new();
+        let mut seen = vec![TargetSeen::Unseen; views.len()];
+        if views.iter().any(shows)
+            && let Some(m) = measure_sphere(&self.cameras, &views, self.radius, predicted)
+        {
+            parts.push(m);
+            for (s, v) in seen.iter_mut().zip(&views) {
+                if shows(v) {
+                    *s = TargetSeen::Piece;
+                }
+            }
+        }
+        // Hidden: not a pixel of the target's colour near where it is predicted.
+        for (c, view) in views.iter().enumerate() {
+            if view.is_none() {
+                let discs: Vec<(Vector2<f64>, f64)> = markers
+                    .discs
+                    .get(c)
+                    .map(|d| d.iter().flatten().copied().collect())
+                    .unwrap_or_default();
+                if let Some(m) = self.hidden_behind(c, predicted, &discs) {
+                    parts.push(m);
+                    seen[c] = TargetSeen::Behind;
+                }
+            }
+        }
+        (combine(&parts), seen)
+    }
+
+    /// The target hidden in camera `c` behind one of `discs` (centre, radius; px): the nearest
+    /// larger one that its predicted image centre lies on. Its image centre is then within the
+    /// difference of the radii of the disc's centre: a measurement of the two directions across
+    /// that line of sight.
+    fn hidden_behind(
+        &self,
+        c: usize,
+        predicted: Point3<f64>,
+        discs: &[(Vector2<f64>, f64)],
+    ) -> Option<SphereMeasurement> {
+        let camera = self.cameras.get(c)?;
+        let image = camera.project_sphere(&predicted, self.radius)?;
+        let radius = (image.area / std::f64::consts::PI).sqrt();
+        let offset = |d: &(Vector2<f64>, f64)| (d.0 - image.centre).norm();
+        let &(disc_centre, disc_radius) = discs
             .iter()
-            .zip(&self.cameras)
-            .map(|(rs, cam)| {
-                let image = cam.project_sphere(&start, self.radius)?;
-                let radius = (image.area / std::f64::consts::PI).sqrt();
-                // Nothing counts as behind the target: its depth is what is being found.
-                let rim = rim_near(rs, image.centre, radius, |_| false);
-                (!rim.is_empty()).then_some(SphereView::Rim(rim))
-            })
-            .collect();
-        locate_sphere(&self.cameras, &views, self.radius, start)
+            .filter(|d| d.1 > radius && offset(d) < d.1)
+            .min_by(|a, b| offset(a).total_cmp(&offset(b)))?;
+        let sigma_px = (disc_radius - radius).max(HIDDEN_MIN_SLACK_PX) / 2.0;
+        let (origin, direction) = camera.back_project(&disc_centre);
+        let depth = (predicted - origin).dot(&direction);
+        let centre = origin + direction.into_inner() * depth;
+        // Weights in the units of the rim and centre residuals (a whole centroid's coordinate,
+        // known to CENTRE_SIGMA_PX, weighs 1), per m across the line of sight.
+        let across = Matrix3::identity() - direction.into_inner() * direction.transpose();
+        let weight = (CENTRE_SIGMA_PX / sigma_px).powi(2) * (camera.fx / depth.max(1e-3)).powi(2);
+        let information =
+            across * weight + Matrix3::identity() * (MEASURE_PULL * 2.0 * weight / 3.0);
+        Some(SphereMeasurement {
+            centre,
+            information,
+        })
+    }
+
+    /// What the outlines near `near` measure of the centre (see [`measure_sphere`]).
+    fn measure(
+        &self,
+        regions: &[Vec<Region>],
+        near: Point3<f64>,
+        markers: &MarkerScene,
+    ) -> Option<SphereMeasurement> {
+        measure_sphere(
+            &self.cameras,
+            &self.views(regions, near, NEAR_MARGIN_PX, markers),
+            self.radius,
+            near,
+        )
     }
 
     fn triangulate(&self, fits: &[Option<CircleFit>]) -> Option<Point3<f64>> {
@@ -255,6 +428,21 @@ impl TargetLocator {
         }
         Some(centre)
     }
+}
+
+/// Measurements of one point fused: information added, centres weighted by it.
+fn combine(parts: &[SphereMeasurement]) -> Option<SphereMeasurement> {
+    let information: Matrix3<f64> = parts.iter().map(|m| m.information).sum();
+    let weighted: Vector3<f64> = parts.iter().map(|m| m.information * m.centre.coords).sum();
+    let centre = Point3::from(information.try_inverse()? * weighted);
+    centre
+        .coords
+        .iter()
+        .all(|c| c.is_finite())
+        .then_some(SphereMeasurement {
+            centre,
+            information,
+        })
 }
 
 #[cfg(test)]
@@ -363,7 +551,7 @@ mod tests {
                         vec![distractor, sphere]
                     })
                     .collect();
-                let seen = locator.locate(&regions);
+                let seen = locator.locate(&regions, None, &MarkerScene::default());
                 let found = seen.position.unwrap_or_else(|| {
                     panic!(
                         "hidden {hide} {p:?}: {seen:?} {:?}",
@@ -392,7 +580,12 @@ mod tests {
             .iter()
             .map(|(c, r)| vec![disc_region(*c, *r, |_, _| false)])
             .collect();
-        assert!(locator.locate(&before).position.is_some());
+        assert!(
+            locator
+                .locate(&before, None, &MarkerScene::default())
+                .position
+                .is_some()
+        );
         // Now camera1 sees half of it, camera2 only its left third.
         let (c1, r1) = v[0];
         let (c2, r2) = v[1];
@@ -404,7 +597,10 @@ mod tests {
             fit_circle(&regions[1][0].rim, Some(r2), regions[1][0].blob.centroid).is_none(),
             "camera2's arc alone is too short"
         );
-        let found = locator.locate(&regions).position.expect("found");
+        let found = locator
+            .locate(&regions, None, &MarkerScene::default())
+            .position
+            .expect("found");
         assert!((found - centre).norm() < 0.03, "{found} vs {centre}");
     }
 
@@ -421,7 +617,10 @@ mod tests {
                 .iter()
                 .map(|(c, r)| vec![disc_region(*c, *r, |_, _| false)])
                 .collect();
-            let found = locator.locate(&regions).position.expect(m);
+            let found = locator
+                .locate(&regions, None, &MarkerScene::default())
+                .position
+                .expect(m);
             assert!((found - p).norm() < 0.02, "{m}: {found} vs {p}");
         }
     }
@@ -432,15 +631,31 @@ mod tests {
         let v = views(&centre, 0.25);
         let mut locator = TargetLocator::new(cameras(), 0.25);
         let boxes: Vec<Vec<Region>> = v.iter().map(|(c, r)| vec![square_region(*c, *r)]).collect();
-        assert_eq!(locator.locate(&boxes).position, None);
+        assert_eq!(
+            locator
+                .locate(&boxes, None, &MarkerScene::default())
+                .position,
+            None
+        );
         // A sliver: only the leftmost fifth of the disc shows.
         let slivers: Vec<Vec<Region>> = v
             .iter()
             .map(|(c, r)| vec![disc_region(*c, *r, |u, _| u > c.x - 0.6 * r)])
             .collect();
-        assert_eq!(locator.locate(&slivers).position, None);
+        assert_eq!(
+            locator
+                .locate(&slivers, None, &MarkerScene::default())
+                .position,
+            None
+        );
         let one = vec![vec![disc_region(v[0].0, v[0].1, |_, _| false)], vec![]];
-        assert_eq!(locator.locate(&one).position, None);
-        assert_eq!(locator.locate(&[]).position, None);
+        assert_eq!(
+            locator.locate(&one, None, &MarkerScene::default()).position,
+            None
+        );
+        assert_eq!(
+            locator.locate(&[], None, &MarkerScene::default()).position,
+            None
+        );
     }
 }

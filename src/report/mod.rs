@@ -682,17 +682,28 @@ pub fn write_timeseries(
             header.push(format!("{}_tri_{axis}", m.name));
         }
     }
-    // End effector from the estimate (K(q est)) and from the images, and the target vision saw.
+    // End effector from the estimate (K(q est)) and from the images, the target vision located
+    // and what the images measured of it (pieces of it too), and what the controller used.
     for what in [
         "ee_est",
         "ee_image",
         "target_est",
+        "target_measured",
         "control_ee",
         "control_target",
     ] {
         for axis in ["x", "y", "z"] {
             header.push(format!("{what}_{axis}"));
         }
+    }
+    // How each camera counted for the target, when there is one.
+    let target_cameras = rows
+        .iter()
+        .find_map(|r| r.target_seen.as_ref().map(|t| t.sightings.len()))
+        .unwrap_or(0)
+        .min(camera_names.len());
+    for camera in camera_names.iter().take(target_cameras) {
+        header.push(format!("{camera}_target_state"));
     }
     writer.write_record(&header).map_err(csv_err)?;
     let kinematics = Kinematics::new(robot);
@@ -727,11 +738,13 @@ pub fn write_timeseries(
             for t in &e.triangulated {
                 point(*t);
             }
+            let target = row.target_seen.as_ref();
             point(Some(kinematics.end_effector(&e.q)));
             point(end_effector_from_images(&kinematics, e));
-            point(row.target_seen.as_ref().and_then(|t| t.position));
+            point(target.and_then(|t| t.position));
+            point(target.and_then(|t| t.measurement.map(|m| m.centre)));
         } else {
-            record.resize(columns - 6, String::new());
+            record.resize(columns - 6 - target_cameras, String::new());
         }
         // What the controller worked with at this instant: the end effector and the target now.
         if let Some(c) = &row.control {
@@ -741,7 +754,11 @@ pub fn write_timeseries(
                 None => record.extend(["", "", ""].map(String::from)),
             }
         }
-        record.resize(columns, String::new());
+        record.resize(columns - target_cameras, String::new());
+        for c in 0..target_cameras {
+            let seen = row.target_seen.as_ref().and_then(|t| t.sightings.get(c));
+            record.push(seen.map(|s| s.seen.name()).unwrap_or_default().into());
+        }
         writer.write_record(&record).map_err(csv_err)?;
     }
     writer.flush().map_err(|source| ReportError::Io {

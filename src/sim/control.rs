@@ -75,10 +75,10 @@ pub fn control_joints(
         if let Some((t, seen)) = &latest.target
             && control.seen_target.is_none_or(|used| *t > used)
         {
-            if let Some(position) = seen.position {
-                control.controller.observe_target(*t, position);
-            } else if let Some((origin, direction)) = seen.ray {
-                control.controller.observe_target_ray(*t, origin, direction);
+            if let Some(measurement) = seen.measurement {
+                control
+                    .controller
+                    .observe_target_measurement(*t, measurement);
             }
             control.seen_target = Some(*t);
         }

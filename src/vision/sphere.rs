@@ -22,6 +22,9 @@ pub const MIN_RIM: usize = 8;
 pub const MAX_RIM_RMS_PX: f64 = 0.6;
 /// Largest distance (px) between an image centre seen and the fitted sphere's image centre.
 pub const MAX_REPROJECTION_PX: f64 = 1.5;
+/// How well (px) a whole sphere's image centre is known: the unit of the weights here (a centre's
+/// coordinate weighs 1).
+pub const CENTRE_SIGMA_PX: f64 = 0.1;
 /// Weight of one rim pixel, relative to one coordinate of a whole image centre: a rim pixel is
 /// known to about 0.3 px, a whole sphere's centroid to about 0.1 px.
 pub const RIM_WEIGHT: f64 = 0.1;
@@ -43,18 +46,20 @@ pub const NEAR_MARGIN_PX: f64 = 3.0;
 
 /// The rim of a sphere whose image is predicted as a disc of `radius` px about `centre`, from
 /// the regions of its colour: every region whose centroid lies on that disc (give or take
-/// [`NEAR_MARGIN_PX`]) is a piece of it (a link in front may cut it in pieces; another object of the
-/// colour beside it lies off the disc). Its free rim, and its edge against any palette colour `k`
-/// for which `behind(k)` (an object behind it, so the edge is its own outline).
+/// `margin` px, how far the prediction may be off) is a piece of it (a link in front may cut it in
+/// pieces; another object of the colour beside it lies off the disc). Its free rim, and its edge
+/// against any palette colour `k` for which `behind(k)` (an object behind it, so the edge is its
+/// own outline).
 pub fn rim_near(
     regions: &[crate::vision::Region],
     centre: Vector2<f64>,
     radius: f64,
+    margin: f64,
     behind: impl Fn(usize) -> bool,
 ) -> Vec<Vector2<f64>> {
     regions
         .iter()
-        .filter(|r| (r.blob.centroid - centre).norm() <= radius + NEAR_MARGIN_PX)
+        .filter(|r| (r.blob.centroid - centre).norm() <= radius + margin)
         .flat_map(|r| {
             r.rim.iter().copied().chain(
                 r.against
@@ -94,17 +99,15 @@ pub fn rim_residual(
     (v.cross(d).norm() - radius) * focal / depth + 0.5
 }
 
-/// The centre of a sphere of `radius` (m) from each camera's view of it (`None`: not seen), by
-/// Gauss-Newton from `start`. Returns the centre and each view's RMS residual (px), or `None` when
-/// fewer than two cameras saw it, or the views do not fit one sphere of that size, or the rims are
-/// too short to pin it down.
-pub fn locate_sphere(
-    cameras: &[CameraCalibration],
-    views: &[Option<SphereView>],
-    radius: f64,
-    start: Point3<f64>,
-) -> Option<(Point3<f64>, Vec<Option<f64>>)> {
-    let seen: Vec<(&CameraCalibration, &SphereView, Vec<Ray>)> = cameras
+/// What one camera saw of a sphere, with the rays of its rim pixels.
+type Seen<'a> = (&'a CameraCalibration, &'a SphereView, Vec<Ray>);
+
+/// The views that saw something, each with its rim pixels' rays.
+fn seen_views<'a>(
+    cameras: &'a [CameraCalibration],
+    views: &'a [Option<SphereView>],
+) -> Vec<Seen<'a>> {
+    cameras
         .iter()
         .zip(views)
         .filter_map(|(camera, view)| {
@@ -121,52 +124,66 @@ pub fn locate_sphere(
             };
             Some((camera, view, rays))
         })
-        .collect();
-    if seen.len() < 2 {
-        return None;
-    }
+        .collect()
+}
+
+/// Per view, its residuals (px, rim residuals weighted by [`RIM_WEIGHT`]) for a sphere at `x`.
+fn view_residuals(seen: &[Seen], x: &Point3<f64>, radius: f64) -> Option<Vec<Vec<f64>>> {
     let rim_weight = RIM_WEIGHT.sqrt();
-    // Per view, its residuals (px), weighted.
-    let residuals = |x: &Point3<f64>| -> Option<Vec<Vec<f64>>> {
-        seen.iter()
-            .map(|(camera, view, rays)| match view {
-                SphereView::Centre(c) => {
-                    let image = camera.project_sphere(x, radius)?;
-                    Some(vec![c.x - image.centre.x, c.y - image.centre.y])
-                }
-                SphereView::Rim(_) => Some(
-                    rays.iter()
-                        .map(|(o, d)| rim_weight * rim_residual(o, d, x, radius, camera.fx))
-                        .collect(),
-                ),
-            })
-            .collect()
-    };
-    let flat = |r: &[Vec<f64>]| -> Vec<f64> { r.iter().flatten().copied().collect() };
+    seen.iter()
+        .map(|(camera, view, rays)| match view {
+            SphereView::Centre(c) => {
+                let image = camera.project_sphere(x, radius)?;
+                Some(vec![c.x - image.centre.x, c.y - image.centre.y])
+            }
+            SphereView::Rim(_) => Some(
+                rays.iter()
+                    .map(|(o, d)| rim_weight * rim_residual(o, d, x, radius, camera.fx))
+                    .collect(),
+            ),
+        })
+        .collect()
+}
+
+/// `J^T J` and `J^T r` of the views' residuals at `x` (numerical Jacobian).
+fn normal_equations(
+    seen: &[Seen],
+    x: &Point3<f64>,
+    radius: f64,
+) -> Option<(Matrix3<f64>, Vector3<f64>)> {
+    let flat = |r: Vec<Vec<f64>>| -> Vec<f64> { r.into_iter().flatten().collect() };
+    let r = flat(view_residuals(seen, x, radius)?);
+    let h = 1e-6;
+    let mut columns = Vec::with_capacity(3);
+    for k in 0..3 {
+        let mut plus = *x;
+        plus[k] += h;
+        let rp = flat(view_residuals(seen, &plus, radius)?);
+        columns.push(
+            rp.iter()
+                .zip(&r)
+                .map(|(a, b)| (a - b) / h)
+                .collect::<Vec<_>>(),
+        );
+    }
+    let mut jtj = Matrix3::zeros();
+    let mut jtr = Vector3::zeros();
+    for i in 0..r.len() {
+        let j = Vector3::new(columns[0][i], columns[1][i], columns[2][i]);
+        jtj += j * j.transpose();
+        jtr += j * r[i];
+    }
+    Some((jtj, jtr))
+}
+
+/// Gauss-Newton from `start` on the views' residuals plus `pull` (px^2 per m^2) times the squared
+/// distance from `start`.
+fn fit_views(seen: &[Seen], radius: f64, start: Point3<f64>, pull: f64) -> Option<Point3<f64>> {
     let mut x = start;
     for _ in 0..15 {
-        let r = flat(&residuals(&x)?);
-        let h = 1e-6;
-        let mut columns = Vec::with_capacity(3);
-        for k in 0..3 {
-            let mut plus = x;
-            plus[k] += h;
-            let rp = flat(&residuals(&plus)?);
-            columns.push(
-                rp.iter()
-                    .zip(&r)
-                    .map(|(a, b)| (a - b) / h)
-                    .collect::<Vec<_>>(),
-            );
-        }
-        let mut jtj = Matrix3::identity() * 1e-9;
-        let mut jtr = Vector3::zeros();
-        for i in 0..r.len() {
-            let j = Vector3::new(columns[0][i], columns[1][i], columns[2][i]);
-            jtj += j * j.transpose();
-            jtr += j * r[i];
-        }
-        let step = jtj.try_inverse()? * (-jtr);
+        let (jtj, jtr) = normal_equations(seen, &x, radius)?;
+        let a = jtj + Matrix3::identity() * (pull + 1e-9);
+        let step = a.try_inverse()? * (-jtr - (x - start) * pull);
         x += step;
         if !x.coords.iter().all(|c| c.is_finite()) {
             return None;
@@ -175,7 +192,19 @@ pub fn locate_sphere(
             break;
         }
     }
-    let r = residuals(&x)?;
+    Some(x)
+}
+
+/// Checks each view's fit at `x`: an image centre within [`MAX_REPROJECTION_PX`], a rim within
+/// [`MAX_RIM_RMS_PX`] reaching into `min_sectors` sectors. Returns each view's RMS (px), the rim
+/// pixels in all, the most sectors one rim reaches into and whether some view is a centre.
+fn check_views(
+    seen: &[Seen],
+    x: &Point3<f64>,
+    radius: f64,
+    min_sectors: usize,
+) -> Option<(Vec<f64>, usize, usize, bool)> {
+    let r = view_residuals(seen, x, radius)?;
     let mut rim_pixels = 0;
     let mut best_sectors = 0;
     let mut any_centre = false;
@@ -191,12 +220,12 @@ pub fn locate_sphere(
                 per_view.push(distance);
             }
             SphereView::Rim(rim) => {
-                let image = camera.project_sphere(&x, radius)?;
+                let image = camera.project_sphere(x, radius)?;
                 let covered = sectors(rim, image.centre);
                 let rms = (residual.iter().map(|e| e * e).sum::<f64>()
                     / (RIM_WEIGHT * residual.len().max(1) as f64))
                     .sqrt();
-                if covered < MIN_SECTORS_PER_IMAGE || rms > MAX_RIM_RMS_PX {
+                if covered < min_sectors || rms > MAX_RIM_RMS_PX {
                     return None;
                 }
                 rim_pixels += rim.len();
@@ -205,20 +234,116 @@ pub fn locate_sphere(
             }
         }
     }
-    if !any_centre && (rim_pixels < MIN_RIM || best_sectors < MIN_RIM_SECTORS) {
-        return None;
-    }
-    // Report per camera, in camera order.
+    Some((per_view, rim_pixels, best_sectors, any_centre))
+}
+
+/// Per camera (in camera order), the value of each view that saw something.
+fn per_camera(views: &[Option<SphereView>], cameras: usize, values: &[f64]) -> Vec<Option<f64>> {
     let mut out = vec![None; views.len()];
     let mut k = 0;
     for (i, v) in views.iter().enumerate() {
-        if v.is_some() && i < cameras.len() {
-            out[i] = Some(per_view[k]);
+        if v.is_some() && i < cameras {
+            out[i] = Some(values[k]);
             k += 1;
         }
     }
-    Some((x, out))
+    out
 }
+
+/// The centre of a sphere of `radius` (m) from each camera's view of it (`None`: not seen), by
+/// Gauss-Newton from `start`. Returns the centre and each view's RMS residual (px), or `None` when
+/// fewer than two cameras saw it, or the views do not fit one sphere of that size, or the rims are
+/// too short to pin it down.
+pub fn locate_sphere(
+    cameras: &[CameraCalibration],
+    views: &[Option<SphereView>],
+    radius: f64,
+    start: Point3<f64>,
+) -> Option<(Point3<f64>, Vec<Option<f64>>)> {
+    let seen = seen_views(cameras, views);
+    if seen.len() < 2 {
+        return None;
+    }
+    let x = fit_views(&seen, radius, start, 0.0)?;
+    let (per_view, rim_pixels, best_sectors, any_centre) =
+        check_views(&seen, &x, radius, MIN_SECTORS_PER_IMAGE)?;
+    if !any_centre && (rim_pixels < MIN_RIM || best_sectors < MIN_RIM_SECTORS) {
+        return None;
+    }
+    Some((x, per_camera(views, cameras.len(), &per_view)))
+}
+
+/// A sphere's centre as the views measure it, from one camera or more: strong across each line of
+/// sight, weak along it (only the size of the sphere's image tells its depth).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SphereMeasurement {
+    /// The fitted centre, robot frame (m).
+    pub centre: Point3<f64>,
+    /// How well each direction is measured: `J^T J` of the weighted pixel residuals (px^2 per
+    /// m^2), plus the small pull towards the start that keeps it invertible.
+    pub information: Matrix3<f64>,
+}
+
+impl SphereMeasurement {
+    /// How far `p` lies from the measured centre in the directions that are measured (those with
+    /// at least a hundredth of the best-measured direction's information), m.
+    pub fn measured_distance(&self, p: &Point3<f64>) -> f64 {
+        let eigen = self.information.symmetric_eigen();
+        let strongest = eigen.eigenvalues.max();
+        let offset = p - self.centre;
+        eigen
+            .eigenvalues
+            .iter()
+            .zip(eigen.eigenvectors.column_iter())
+            .filter(|(value, _)| **value >= 0.01 * strongest)
+            .map(|(_, v)| v.dot(&offset).powi(2))
+            .sum::<f64>()
+            .sqrt()
+    }
+}
+
+/// The pull towards the start of [`measure_sphere`], as a fraction of the views' mean information
+/// per axis: enough to keep an unmeasured depth finite, far too little to bias a measured one.
+pub const MEASURE_PULL: f64 = 1e-3;
+
+/// The centre of a sphere of `radius` (m) measured from whatever the cameras saw of it, one view
+/// or more, by Gauss-Newton from `start` (a prediction). A view counts if its rim has at least
+/// [`MIN_VIEW_RIM`] pixels; every view must fit the sphere as in [`locate_sphere`]. With one camera
+/// the depth along its line of sight is barely measured, which the information says.
+pub fn measure_sphere(
+    cameras: &[CameraCalibration],
+    views: &[Option<SphereView>],
+    radius: f64,
+    start: Point3<f64>,
+) -> Option<SphereMeasurement> {
+    let views: Vec<Option<SphereView>> = views
+        .iter()
+        .map(|v| match v {
+            Some(SphereView::Rim(rim)) if rim.len() < MIN_VIEW_RIM => None,
+            v => v.clone(),
+        })
+        .collect();
+    let seen = seen_views(cameras, &views);
+    if seen.is_empty() {
+        return None;
+    }
+    let (jtj, _) = normal_equations(&seen, &start, radius)?;
+    let pull = MEASURE_PULL * jtj.trace() / 3.0;
+    let x = fit_views(&seen, radius, start, pull)?;
+    check_views(&seen, &x, radius, MIN_SECTORS_PER_IMAGE)?;
+    let (jtj, _) = normal_equations(&seen, &x, radius)?;
+    let information = jtj + Matrix3::identity() * pull;
+    information
+        .iter()
+        .all(|v| v.is_finite())
+        .then_some(SphereMeasurement {
+            centre: x,
+            information,
+        })
+}
+
+/// Fewest rim pixels a view needs to count in [`measure_sphere`].
+pub const MIN_VIEW_RIM: usize = 6;
 
 /// The two SPEC cameras' calibrations at 800 x 800, for tests.
 #[cfg(test)]
