@@ -273,8 +273,8 @@ pub fn locate_sphere(
     Some((x, per_camera(views, cameras.len(), &per_view)))
 }
 
-/// A sphere's centre as the views measure it, from one camera or more: strong across each line of
-/// sight, weak along it (only the size of the sphere's image tells its depth).
+/// A sphere's centre as the views measure it, from one camera or more: each camera measures the
+/// two directions across its line of sight.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SphereMeasurement {
     /// The fitted centre, robot frame (m).
@@ -309,7 +309,7 @@ pub const MEASURE_PULL: f64 = 1e-3;
 /// The centre of a sphere of `radius` (m) measured from whatever the cameras saw of it, one view
 /// or more, by Gauss-Newton from `start` (a prediction). A view counts if its rim has at least
 /// [`MIN_VIEW_RIM`] pixels; every view must fit the sphere as in [`locate_sphere`]. With one camera
-/// the depth along its line of sight is barely measured, which the information says.
+/// the depth along its line of sight is not measured, which the information says.
 pub fn measure_sphere(
     cameras: &[CameraCalibration],
     views: &[Option<SphereView>],
@@ -331,8 +331,21 @@ pub fn measure_sphere(
     let pull = MEASURE_PULL * jtj.trace() / 3.0;
     let x = fit_views(&seen, radius, start, pull)?;
     check_views(&seen, &x, radius, MIN_SECTORS_PER_IMAGE)?;
-    let (jtj, _) = normal_equations(&seen, &x, radius)?;
-    let information = jtj + Matrix3::identity() * pull;
+    // Each view measures the two directions across its line of sight; what it says of the depth
+    // along it (the size of the image) counts for nothing, a tenth of a pixel of bias in the
+    // outline's radius being a quarter of a metre in depth.
+    let mut measured = Matrix3::zeros();
+    for view in &seen {
+        let (jtj, _) = normal_equations(std::slice::from_ref(view), &x, radius)?;
+        let sight = (x - view.0.position).normalize();
+        let across = Matrix3::identity() - sight * sight.transpose();
+        measured += across * jtj * across;
+    }
+    // The fit in the measured directions, the start in the others.
+    let pulled = Matrix3::identity() * pull;
+    let information = measured + pulled;
+    let x =
+        Point3::from(information.try_inverse()? * (measured * x.coords + pulled * start.coords));
     information
         .iter()
         .all(|v| v.is_finite())
