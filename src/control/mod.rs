@@ -22,10 +22,13 @@
 
 use std::collections::VecDeque;
 
-use nalgebra::{DMatrix, DVector, Matrix3, Point3, Vector3};
+use nalgebra::{Matrix3, Point3, Vector3};
 
 use crate::robot::{IkOptions, Kinematics, RobotDescription};
 use crate::vision::sphere::SphereMeasurement;
+
+mod track;
+use track::TargetTrack;
 
 /// Settings of the controller.
 #[derive(Clone, Debug, PartialEq)]
@@ -67,139 +70,6 @@ impl ControllerConfig {
                 .map(|j| j.velocity.min(MAX_CONTROL_RATE))
                 .collect(),
         }
-    }
-}
-
-/// The target's recent sightings, for a prediction of where it is now. The arm hides the target
-/// whenever the end effector is on it, so whole sightings come in bursts with gaps of up to a
-/// second or two, and between them often only pieces of its outline in one camera, which measure
-/// the two directions across that camera's line of sight and hardly its depth. The prediction fits
-/// a constant acceleration to the last [`TRACK_WINDOW_S`] of sightings, each weighted by what it
-/// measures (a constant velocity, or the last position, when they are too few or too close in
-/// time), and extrapolates it.
-#[derive(Clone, Debug, Default)]
-struct TargetTrack {
-    /// (time, measurement) of the recent sightings, oldest first.
-    seen: VecDeque<(f64, SphereMeasurement)>,
-}
-
-/// A sighting this far (m, in the directions it measures) from the prediction of a track seen
-/// within [`GATE_WINDOW_S`] is left out: the target moves about 1 m/s at most, 3 cm between frames.
-const GATE_M: f64 = 0.4;
-/// See [`GATE_M`] (s).
-const GATE_WINDOW_S: f64 = 1.0;
-/// Sightings kept for the fit (s before the newest).
-const TRACK_WINDOW_S: f64 = 1.5;
-/// Sightings kept for the fit at least, however old (half a second of sightings at 30 Hz).
-const TRACK_MIN_KEPT: usize = 15;
-/// Sightings that measure every direction (both cameras) kept at least, with all those after
-/// them, up to [`TRACK_MAX_WINDOW_S`]: one camera alone leaves the depth to them.
-const TRACK_MIN_WHOLE: usize = 10;
-/// No sighting is kept longer than this before the newest (s), unless among the
-/// [`TRACK_MIN_KEPT`] newest.
-const TRACK_MAX_WINDOW_S: f64 = 6.0;
-/// A sighting measures every direction when its weakest direction has at least this fraction of
-/// the information of its strongest.
-const WHOLE_RATIO: f64 = 0.1;
-/// The fitted acceleration is carried this long past the last observation (s); after that the
-/// target goes on at the velocity it then has (an acceleration fitted over 1.5 s, carried much
-/// further, runs away), up to [`MAX_EXTRAPOLATION_S`].
-const ACCELERATION_HORIZON_S: f64 = 2.0;
-/// The target is not extrapolated further than this past its last observation (s).
-const MAX_EXTRAPOLATION_S: f64 = 4.0;
-
-/// Whether a measurement measures every direction (see [`WHOLE_RATIO`]).
-fn is_whole(m: &SphereMeasurement) -> bool {
-    let e = m.information.symmetric_eigenvalues();
-    e.min() >= WHOLE_RATIO * e.max()
-}
-
-impl TargetTrack {
-    fn observe(&mut self, t: f64, m: SphereMeasurement) {
-        if self.seen.back().is_some_and(|(t0, _)| t <= *t0) {
-            return;
-        }
-        // A sighting far from where a recent track puts the target is taken for something else
-        // (a distractor partly hidden can pass for the sphere in a frame or two) and left out.
-        if let (Some(&(t0, _)), Some(predicted)) = (self.seen.back(), self.predict(t))
-            && t - t0 < GATE_WINDOW_S
-            && m.measured_distance(&predicted) > GATE_M
-        {
-            return;
-        }
-        self.seen.push_back((t, m));
-        // The last TRACK_WINDOW_S of sightings, but never fewer than TRACK_MIN_KEPT: a sighting
-        // after a long gap must not wipe the motion the track had before it. Nor fewer than
-        // TRACK_MIN_WHOLE whole ones, within TRACK_MAX_WINDOW_S.
-        let mut whole = self.seen.iter().filter(|(_, m)| is_whole(m)).count();
-        while self.seen.len() > TRACK_MIN_KEPT {
-            let (t0, front) = &self.seen[0];
-            let front_whole = is_whole(front);
-            let old = *t0 < t - TRACK_WINDOW_S;
-            let needed = front_whole && whole <= TRACK_MIN_WHOLE;
-            if !(old && !needed || *t0 < t - TRACK_MAX_WINDOW_S) {
-                break;
-            }
-            whole -= usize::from(front_whole);
-            self.seen.pop_front();
-        }
-    }
-
-    fn predict(&self, t: f64) -> Option<Point3<f64>> {
-        let &(t_last, ref m_last) = self.seen.back()?;
-        let (t_first, _) = *self.seen.front()?;
-        let span = t_last - t_first;
-        let dt = (t - t_last).clamp(0.0, MAX_EXTRAPOLATION_S);
-        // Weighted least squares of p(s) = a + b s + c s^2 / 2, s = time - t_last, over the
-        // window, each sighting weighted by its information (so one camera's sighting corrects
-        // only the directions across its line of sight); the order drops with the sightings'
-        // spread in time.
-        let order = match (self.seen.len(), span) {
-            (n, span) if n >= 6 && span >= 0.8 => 2,
-            (n, span) if n >= 2 && span >= 0.1 => 1,
-            _ => 0,
-        };
-        let k = order + 1;
-        let mut ata = DMatrix::<f64>::zeros(3 * k, 3 * k);
-        let mut atb = DVector::<f64>::zeros(3 * k);
-        for (ti, m) in &self.seen {
-            let s = ti - t_last;
-            let basis = [1.0, s, 0.5 * s * s];
-            let w = &m.information;
-            let wz = w * m.centre.coords;
-            for r in 0..k {
-                for c in 0..k {
-                    let f = basis[r] * basis[c];
-                    for a in 0..3 {
-                        for b in 0..3 {
-                            ata[(3 * r + a, 3 * c + b)] += f * w[(a, b)];
-                        }
-                    }
-                }
-                for a in 0..3 {
-                    atb[3 * r + a] += basis[r] * wz[a];
-                }
-            }
-        }
-        let Some(coefficients) = ata.lu().solve(&atb) else {
-            return Some(m_last.centre);
-        };
-        let accelerated = dt.min(ACCELERATION_HORIZON_S);
-        let at = [
-            1.0,
-            dt,
-            0.5 * accelerated * accelerated + accelerated * (dt - accelerated),
-        ];
-        let predicted = Point3::from(Vector3::<f64>::from_fn(|axis, _| {
-            (0..k)
-                .map(|r| coefficients[3 * r + axis] * at[r])
-                .sum::<f64>()
-        }));
-        predicted
-            .coords
-            .iter()
-            .all(|c| c.is_finite())
-            .then_some(predicted)
     }
 }
 
@@ -873,50 +743,6 @@ mod tests {
         assert!(last - best < 0.01, "held at {last} m, closest is {best} m");
         let moved = moved_while_holding(&c);
         assert!(moved < 1e-3, "moved {moved} rad while holding");
-    }
-
-    /// A sighting that measures every direction alike.
-    fn whole(centre: Point3<f64>) -> SphereMeasurement {
-        SphereMeasurement {
-            centre,
-            information: Matrix3::identity(),
-        }
-    }
-
-    #[test]
-    fn the_track_predicts_through_gaps_and_ignores_a_stray_sighting() {
-        let mut track = TargetTrack::default();
-        let path = |t: f64| Point3::new(3.0 * (0.16 * t).cos(), 4.0 * (0.22 * t).sin(), 5.0);
-        // Seen at 30 Hz for 2 s, then hidden for 1 s.
-        for k in 0..60 {
-            let t = k as f64 / 30.0;
-            track.observe(t, whole(path(t)));
-        }
-        // A sighting 1.4 m off (the box), right after: left out.
-        track.observe(2.0, whole(path(2.0) + Vector3::new(1.0, 1.0, 0.0)));
-        // A constant acceleration extrapolated 1 s: off by the path's jerk, about 3 cm here.
-        let error = (track.predict(3.0).expect("tracked") - path(3.0)).norm();
-        assert!(error < 0.05, "predicted 1 s ahead {error} m off");
-        // Hidden 3 s (both cameras can lose it that long: one behind the end effector, the other
-        // behind a marker): past the acceleration's horizon the track goes on at its velocity
-        // (about 0.8 m/s here, 0.4 m per 0.5 s) rather than stopping.
-        let moving =
-            (track.predict(5.0).expect("tracked") - track.predict(4.5).expect("tracked")).norm();
-        assert!(moving > 0.3, "moved {moving} m in the last 0.5 s");
-        let error = (track.predict(5.0).expect("tracked") - path(5.0)).norm();
-        assert!(error < 0.5, "predicted 3 s ahead {error} m off");
-        // One sighting after a gap longer than the window keeps the motion from before it.
-        let mut after_gap = track.clone();
-        let seen_at = after_gap.predict(3.8).expect("tracked");
-        after_gap.observe(3.8, whole(seen_at));
-        let moving = (after_gap.predict(4.3).expect("tracked") - seen_at).norm();
-        assert!(moving > 0.3, "after the gap: moved {moving} m in 0.5 s");
-        // Had the stray sighting counted, the prediction would be pulled far off.
-        let mut fooled = track.clone();
-        fooled
-            .seen
-            .push_back((2.0, whole(path(2.0) + Vector3::new(1.0, 1.0, 0.0))));
-        assert!((fooled.predict(3.0).expect("tracked") - path(3.0)).norm() > 0.5);
     }
 
     #[test]

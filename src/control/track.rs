@@ -1,0 +1,377 @@
+//! The target's track: where the target is now, from its recent sightings. Pure maths, no Bevy.
+
+use std::collections::VecDeque;
+
+use nalgebra::{DMatrix, DVector, Point3, Vector3};
+
+use crate::vision::sphere::SphereMeasurement;
+
+/// The target's recent sightings, for a prediction of where it is now. The arm hides the target
+/// whenever the end effector is on it, so whole sightings come in bursts with gaps of up to a
+/// second or two, and between them often only pieces of its outline in one camera, which measure
+/// the two directions across that camera's line of sight and hardly its depth. The prediction fits
+/// a constant acceleration to the last [`TRACK_WINDOW_S`] of sightings, each weighted by what it
+/// measures (a constant velocity, or the last position, when they are too few or too close in
+/// time), and extrapolates it.
+///
+/// A target that moves periodically (each coordinate a sinusoid about an offset, as SPEC's does)
+/// is followed further: per coordinate, a sinusoid of any period is fitted to the sightings of the
+/// last [`HISTORY_S`], and where it explains them to [`PERIODIC_MAX_RMS_M`] (over them all, and over
+/// the recent window) it predicts that coordinate, through gaps of any length. Where it does not
+/// (a target that moves otherwise, or too short a history), the local fit alone predicts.
+#[derive(Clone, Debug, Default)]
+pub(crate) struct TargetTrack {
+    /// (time, measurement) of the recent sightings, oldest first.
+    seen: VecDeque<(f64, SphereMeasurement)>,
+    /// The sightings of the last [`HISTORY_S`], one per [`HISTORY_STEP_S`] at most: time, centre
+    /// and per coordinate the weight it is measured with.
+    history: VecDeque<(f64, Vector3<f64>, Vector3<f64>)>,
+    /// Per coordinate, the periodic motion fitted to the history, where it explains it.
+    periodic: [Option<Periodic>; 3],
+    /// When the periodic motion was last fitted.
+    fitted_at: Option<f64>,
+}
+
+/// One coordinate moving as `offset + a cos(omega t) + b sin(omega t)`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Periodic {
+    omega: f64,
+    offset: f64,
+    a: f64,
+    b: f64,
+}
+
+impl Periodic {
+    fn at(&self, t: f64) -> f64 {
+        let (s, c) = (self.omega * t).sin_cos();
+        self.offset + self.a * c + self.b * s
+    }
+}
+
+/// Sightings kept for the periodic fit (s).
+const HISTORY_S: f64 = 120.0;
+/// At most one sighting per this long goes into the periodic fit's history (s).
+const HISTORY_STEP_S: f64 = 0.1;
+/// The periodic motion is fitted again this often (s).
+const REFIT_S: f64 = 1.0;
+/// The history must span this long for a periodic fit (s).
+const PERIODIC_MIN_SPAN_S: f64 = 10.0;
+/// Periods tried (s): from this, up to four times the history's span.
+const PERIODIC_MIN_PERIOD_S: f64 = 4.0;
+/// Periods tried on the first, coarse pass (log-spaced), before the best is refined.
+const PERIODIC_GRID: usize = 200;
+/// A periodic fit counts only where its weighted RMS residual is below this (m), over the whole
+/// history and over the recent window: vision locates the target to about 5 mm.
+const PERIODIC_MAX_RMS_M: f64 = 0.015;
+/// A sighting measures a coordinate well, for the periodic fit's check, with at least this fraction
+/// of the best weight of that coordinate in the history.
+const STRONG_WEIGHT: f64 = 0.1;
+/// The periodic fit predicts at most this long past the last sighting (s).
+const PERIODIC_MAX_EXTRAPOLATION_S: f64 = 20.0;
+
+/// A sighting this far (m, in the directions it measures) from the prediction of a track seen
+/// within [`GATE_WINDOW_S`] is left out: the target moves about 1 m/s at most, 3 cm between frames.
+const GATE_M: f64 = 0.4;
+/// See [`GATE_M`] (s).
+const GATE_WINDOW_S: f64 = 1.0;
+/// Sightings kept for the fit (s before the newest).
+const TRACK_WINDOW_S: f64 = 1.5;
+/// Sightings kept for the fit at least, however old (half a second of sightings at 30 Hz).
+const TRACK_MIN_KEPT: usize = 15;
+/// Sightings that measure every direction (both cameras) kept at least, with all those after
+/// them, up to [`TRACK_MAX_WINDOW_S`]: one camera alone leaves the depth to them.
+const TRACK_MIN_WHOLE: usize = 10;
+/// No sighting is kept longer than this before the newest (s), unless among the
+/// [`TRACK_MIN_KEPT`] newest.
+const TRACK_MAX_WINDOW_S: f64 = 6.0;
+/// A sighting measures every direction when its weakest direction has at least this fraction of
+/// the information of its strongest.
+const WHOLE_RATIO: f64 = 0.1;
+/// The fitted acceleration is carried this long past the last observation (s); after that the
+/// target goes on at the velocity it then has (an acceleration fitted over 1.5 s, carried much
+/// further, runs away), up to [`MAX_EXTRAPOLATION_S`].
+const ACCELERATION_HORIZON_S: f64 = 2.0;
+/// The target is not extrapolated further than this past its last observation (s).
+const MAX_EXTRAPOLATION_S: f64 = 4.0;
+
+/// Whether a measurement measures every direction (see [`WHOLE_RATIO`]).
+fn is_whole(m: &SphereMeasurement) -> bool {
+    let e = m.information.symmetric_eigenvalues();
+    e.min() >= WHOLE_RATIO * e.max()
+}
+
+impl TargetTrack {
+    pub(crate) fn observe(&mut self, t: f64, m: SphereMeasurement) {
+        if self.seen.back().is_some_and(|(t0, _)| t <= *t0) {
+            return;
+        }
+        // A sighting far from where a recent track puts the target is taken for something else
+        // (a distractor partly hidden can pass for the sphere in a frame or two) and left out.
+        if let (Some(&(t0, _)), Some(predicted)) = (self.seen.back(), self.predict(t))
+            && t - t0 < GATE_WINDOW_S
+            && m.measured_distance(&predicted) > GATE_M
+        {
+            return;
+        }
+        self.seen.push_back((t, m));
+        self.remember(t, &m);
+        // The last TRACK_WINDOW_S of sightings, but never fewer than TRACK_MIN_KEPT: a sighting
+        // after a long gap must not wipe the motion the track had before it. Nor fewer than
+        // TRACK_MIN_WHOLE whole ones, within TRACK_MAX_WINDOW_S.
+        let mut whole = self.seen.iter().filter(|(_, m)| is_whole(m)).count();
+        while self.seen.len() > TRACK_MIN_KEPT {
+            let (t0, front) = &self.seen[0];
+            let front_whole = is_whole(front);
+            let old = *t0 < t - TRACK_WINDOW_S;
+            let needed = front_whole && whole <= TRACK_MIN_WHOLE;
+            if !(old && !needed || *t0 < t - TRACK_MAX_WINDOW_S) {
+                break;
+            }
+            whole -= usize::from(front_whole);
+            self.seen.pop_front();
+        }
+    }
+
+    /// Adds a sighting to the periodic fit's history, and fits again when due.
+    fn remember(&mut self, t: f64, m: &SphereMeasurement) {
+        if self
+            .history
+            .back()
+            .is_some_and(|(t0, _, _)| t < t0 + HISTORY_STEP_S)
+        {
+            return;
+        }
+        // Per coordinate, how well it is measured with the others free (1 / covariance).
+        let Some(covariance) = m.information.try_inverse() else {
+            return;
+        };
+        let weight = Vector3::from_fn(|a, _| 1.0 / covariance[(a, a)].max(1e-12));
+        self.history.push_back((t, m.centre.coords, weight));
+        while self
+            .history
+            .front()
+            .is_some_and(|(t0, _, _)| *t0 < t - HISTORY_S)
+        {
+            self.history.pop_front();
+        }
+        if self.fitted_at.is_none_or(|at| t >= at + REFIT_S) {
+            self.fitted_at = Some(t);
+            self.periodic = self.fit_periodic();
+        }
+    }
+
+    /// Per coordinate, the sinusoid that best fits the history, where it explains it.
+    fn fit_periodic(&self) -> [Option<Periodic>; 3] {
+        let (Some(&(t_first, _, _)), Some(&(t_last, _, _))) =
+            (self.history.front(), self.history.back())
+        else {
+            return [None; 3];
+        };
+        let span = t_last - t_first;
+        if span < PERIODIC_MIN_SPAN_S {
+            return [None; 3];
+        }
+        let recent_from = self
+            .seen
+            .front()
+            .map_or(t_last, |(t0, _)| *t0)
+            .min(t_last - TRACK_WINDOW_S);
+        let longest = 4.0 * span;
+        let ratio = (longest / PERIODIC_MIN_PERIOD_S).ln();
+        let omega_of = |k: f64| std::f64::consts::TAU / (PERIODIC_MIN_PERIOD_S * (ratio * k).exp());
+        [0, 1, 2].map(|axis| {
+            let cost = |omega: f64| {
+                self.sinusoid(axis, omega, t_last)
+                    .map_or(f64::INFINITY, |(_, c)| c)
+            };
+            let step = 1.0 / (PERIODIC_GRID - 1) as f64;
+            let best = (0..PERIODIC_GRID)
+                .map(|k| k as f64 * step)
+                .min_by(|a, b| cost(omega_of(*a)).total_cmp(&cost(omega_of(*b))))?;
+            // Golden-section refinement between the neighbours of the best period.
+            let (mut lo, mut hi) = ((best - step).max(0.0), (best + step).min(1.0));
+            let g = (5f64.sqrt() - 1.0) / 2.0;
+            for _ in 0..30 {
+                let (x1, x2) = (hi - g * (hi - lo), lo + g * (hi - lo));
+                if cost(omega_of(x1)) < cost(omega_of(x2)) {
+                    hi = x2;
+                } else {
+                    lo = x1;
+                }
+            }
+            let omega = omega_of(0.5 * (lo + hi));
+            let (fit, _) = self.sinusoid(axis, omega, t_last)?;
+            // The sightings that measure this coordinate well (not those that only bound it, as a
+            // target hidden behind a marker does): none of them recent is no evidence against.
+            let strongest = self
+                .history
+                .iter()
+                .map(|(_, _, w)| w[axis])
+                .fold(0.0, f64::max);
+            let explains = |from: f64| {
+                let (mut sum, mut n) = (0.0, 0);
+                for (t, z, w) in self.history.iter().filter(|(t, _, _)| *t >= from) {
+                    if w[axis] >= STRONG_WEIGHT * strongest {
+                        sum += (z[axis] - fit.at(t - t_last)).powi(2);
+                        n += 1;
+                    }
+                }
+                n == 0 || (sum / n as f64).sqrt() <= PERIODIC_MAX_RMS_M
+            };
+            (explains(t_first) && explains(recent_from)).then_some(Periodic {
+                // The fit is in time since `t_last`; kept in absolute time.
+                offset: fit.offset,
+                a: fit.a * (omega * t_last).cos() - fit.b * (omega * t_last).sin(),
+                b: fit.a * (omega * t_last).sin() + fit.b * (omega * t_last).cos(),
+                omega,
+            })
+        })
+    }
+
+    /// The weighted least-squares sinusoid of frequency `omega` (in time since `t_ref`) for one
+    /// coordinate of the history, and its weighted sum of squared residuals.
+    fn sinusoid(&self, axis: usize, omega: f64, t_ref: f64) -> Option<(Periodic, f64)> {
+        let mut ata = nalgebra::Matrix3::<f64>::zeros();
+        let mut atb = Vector3::<f64>::zeros();
+        let mut ztz = 0.0;
+        for (t, z, w) in &self.history {
+            let (s, c) = (omega * (t - t_ref)).sin_cos();
+            let basis = Vector3::new(1.0, c, s);
+            ata += basis * basis.transpose() * w[axis];
+            atb += basis * (w[axis] * z[axis]);
+            ztz += w[axis] * z[axis] * z[axis];
+        }
+        let x = ata.cholesky()?.solve(&atb);
+        // Sum of w (z - basis . x)^2 = z'Wz - 2 x'A'Wz + x'A'WAx.
+        let cost = (ztz - 2.0 * x.dot(&atb) + x.dot(&(ata * x))).max(0.0);
+        Some((
+            Periodic {
+                omega,
+                offset: x[0],
+                a: x[1],
+                b: x[2],
+            },
+            cost,
+        ))
+    }
+
+    pub(crate) fn predict(&self, t: f64) -> Option<Point3<f64>> {
+        let local = self.predict_locally(t)?;
+        let &(t_last, _) = self.seen.back()?;
+        if t - t_last > PERIODIC_MAX_EXTRAPOLATION_S {
+            return Some(local);
+        }
+        Some(Point3::from(Vector3::from_fn(|axis, _| {
+            self.periodic[axis].map_or(local[axis], |p| p.at(t))
+        })))
+    }
+
+    /// The prediction of the local fit alone.
+    fn predict_locally(&self, t: f64) -> Option<Point3<f64>> {
+        let &(t_last, ref m_last) = self.seen.back()?;
+        let (t_first, _) = *self.seen.front()?;
+        let span = t_last - t_first;
+        let dt = (t - t_last).clamp(0.0, MAX_EXTRAPOLATION_S);
+        // Weighted least squares of p(s) = a + b s + c s^2 / 2, s = time - t_last, over the
+        // window, each sighting weighted by its information (so one camera's sighting corrects
+        // only the directions across its line of sight); the order drops with the sightings'
+        // spread in time.
+        let order = match (self.seen.len(), span) {
+            (n, span) if n >= 6 && span >= 0.8 => 2,
+            (n, span) if n >= 2 && span >= 0.1 => 1,
+            _ => 0,
+        };
+        let k = order + 1;
+        let mut ata = DMatrix::<f64>::zeros(3 * k, 3 * k);
+        let mut atb = DVector::<f64>::zeros(3 * k);
+        for (ti, m) in &self.seen {
+            let s = ti - t_last;
+            let basis = [1.0, s, 0.5 * s * s];
+            let w = &m.information;
+            let wz = w * m.centre.coords;
+            for r in 0..k {
+                for c in 0..k {
+                    let f = basis[r] * basis[c];
+                    for a in 0..3 {
+                        for b in 0..3 {
+                            ata[(3 * r + a, 3 * c + b)] += f * w[(a, b)];
+                        }
+                    }
+                }
+                for a in 0..3 {
+                    atb[3 * r + a] += basis[r] * wz[a];
+                }
+            }
+        }
+        let Some(coefficients) = ata.lu().solve(&atb) else {
+            return Some(m_last.centre);
+        };
+        let accelerated = dt.min(ACCELERATION_HORIZON_S);
+        let at = [
+            1.0,
+            dt,
+            0.5 * accelerated * accelerated + accelerated * (dt - accelerated),
+        ];
+        let predicted = Point3::from(Vector3::<f64>::from_fn(|axis, _| {
+            (0..k)
+                .map(|r| coefficients[3 * r + axis] * at[r])
+                .sum::<f64>()
+        }));
+        predicted
+            .coords
+            .iter()
+            .all(|c| c.is_finite())
+            .then_some(predicted)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use nalgebra::Matrix3;
+
+    use super::*;
+
+    /// A sighting that measures every direction alike.
+    fn whole(centre: Point3<f64>) -> SphereMeasurement {
+        SphereMeasurement {
+            centre,
+            information: Matrix3::identity(),
+        }
+    }
+
+    #[test]
+    fn the_track_predicts_through_gaps_and_ignores_a_stray_sighting() {
+        let mut track = TargetTrack::default();
+        let path = |t: f64| Point3::new(3.0 * (0.16 * t).cos(), 4.0 * (0.22 * t).sin(), 5.0);
+        // Seen at 30 Hz for 2 s, then hidden for 1 s.
+        for k in 0..60 {
+            let t = k as f64 / 30.0;
+            track.observe(t, whole(path(t)));
+        }
+        // A sighting 1.4 m off (the box), right after: left out.
+        track.observe(2.0, whole(path(2.0) + Vector3::new(1.0, 1.0, 0.0)));
+        // A constant acceleration extrapolated 1 s: off by the path's jerk, about 3 cm here.
+        let error = (track.predict(3.0).expect("tracked") - path(3.0)).norm();
+        assert!(error < 0.05, "predicted 1 s ahead {error} m off");
+        // Hidden 3 s (both cameras can lose it that long: one behind the end effector, the other
+        // behind a marker): past the acceleration's horizon the track goes on at its velocity
+        // (about 0.8 m/s here, 0.4 m per 0.5 s) rather than stopping.
+        let moving =
+            (track.predict(5.0).expect("tracked") - track.predict(4.5).expect("tracked")).norm();
+        assert!(moving > 0.3, "moved {moving} m in the last 0.5 s");
+        let error = (track.predict(5.0).expect("tracked") - path(5.0)).norm();
+        assert!(error < 0.5, "predicted 3 s ahead {error} m off");
+        // One sighting after a gap longer than the window keeps the motion from before it.
+        let mut after_gap = track.clone();
+        let seen_at = after_gap.predict(3.8).expect("tracked");
+        after_gap.observe(3.8, whole(seen_at));
+        let moving = (after_gap.predict(4.3).expect("tracked") - seen_at).norm();
+        assert!(moving > 0.3, "after the gap: moved {moving} m in 0.5 s");
+        // Had the stray sighting counted, the prediction would be pulled far off.
+        let mut fooled = track.clone();
+        fooled
+            .seen
+            .push_back((2.0, whole(path(2.0) + Vector3::new(1.0, 1.0, 0.0))));
+        assert!((fooled.predict(3.0).expect("tracked") - path(3.0)).norm() > 0.5);
+    }
+}
