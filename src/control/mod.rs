@@ -6,8 +6,9 @@
 //!
 //! - **Latency.** Frames reach the controller some time after they were taken. The estimate at the
 //!   frame's time is carried to now by adding what the controller itself commanded since then
-//!   (`q_now = q_est(t_f) + r(now) - r(t_f)`), and the target is carried forward at its observed
-//!   velocity.
+//!   (`q_now = q_est(t_f) + r(now) - r(t_f)`), and the target is predicted to now by its track
+//!   ([`track`]: every sighting weighted by the directions it measures, a periodic motion where
+//!   the sightings show one, a local fit of the recent ones).
 //! - **Step.** The goal is the target's predicted position at the end of the period. Damped least
 //!   squares with the analytic Jacobian, iterated from the current pose (the Levenberg-Marquardt
 //!   solver of [`crate::robot::Kinematics::solve_ik`], every step clamped into the joint limits),
@@ -27,7 +28,7 @@ use nalgebra::{Matrix3, Point3, Vector3};
 use crate::robot::{IkOptions, Kinematics, RobotDescription};
 use crate::vision::sphere::SphereMeasurement;
 
-mod track;
+pub mod track;
 use track::TargetTrack;
 
 /// Settings of the controller.

@@ -1,4 +1,4 @@
-//! The target's track: where the target is now, from its recent sightings. Pure maths, no Bevy.
+//! The target's track: where the target is now, from its sightings. Pure maths, no Bevy.
 
 use std::collections::VecDeque;
 
@@ -255,19 +255,39 @@ impl TargetTrack {
         ))
     }
 
+    /// Where the target is at time `t`: the periodic motion where it was fitted, plus the local
+    /// fit of the recent sightings' deviation from it (all of the sightings where there is none).
     pub(crate) fn predict(&self, t: f64) -> Option<Point3<f64>> {
-        let local = self.predict_locally(t)?;
         let &(t_last, _) = self.seen.back()?;
-        if t - t_last > PERIODIC_MAX_EXTRAPOLATION_S {
-            return Some(local);
+        if t - t_last > PERIODIC_MAX_EXTRAPOLATION_S || self.periodic.iter().all(Option::is_none) {
+            return self.predict_locally(t);
         }
-        Some(Point3::from(Vector3::from_fn(|axis, _| {
-            self.periodic[axis].map_or(local[axis], |p| p.at(t))
-        })))
+        let base =
+            |t: f64| Vector3::from_fn(|axis, _| self.periodic[axis].map_or(0.0, |p| p.at(t)));
+        // The deviation's acceleration, fitted over a second or two and carried through a gap,
+        // would add more noise than it corrects where the periodic motion carries every
+        // coordinate's curvature.
+        let order = if self.periodic.iter().all(Option::is_some) {
+            1
+        } else {
+            2
+        };
+        self.fit_locally(t, &base, order)
     }
 
     /// The prediction of the local fit alone.
     fn predict_locally(&self, t: f64) -> Option<Point3<f64>> {
+        self.fit_locally(t, &|_| Vector3::zeros(), 2)
+    }
+
+    /// The local fit of the sightings less `base` (of time), extrapolated to `t`, plus `base(t)`;
+    /// of polynomial order `max_order` at most.
+    fn fit_locally(
+        &self,
+        t: f64,
+        base: &dyn Fn(f64) -> Vector3<f64>,
+        max_order: usize,
+    ) -> Option<Point3<f64>> {
         let &(t_last, ref m_last) = self.seen.back()?;
         let (t_first, _) = *self.seen.front()?;
         let span = t_last - t_first;
@@ -280,7 +300,8 @@ impl TargetTrack {
             (n, span) if n >= 6 && span >= 0.8 => 2,
             (n, span) if n >= 2 && span >= 0.1 => 1,
             _ => 0,
-        };
+        }
+        .min(max_order);
         let k = order + 1;
         let mut ata = DMatrix::<f64>::zeros(3 * k, 3 * k);
         let mut atb = DVector::<f64>::zeros(3 * k);
@@ -288,7 +309,7 @@ impl TargetTrack {
             let s = ti - t_last;
             let basis = [1.0, s, 0.5 * s * s];
             let w = &m.information;
-            let wz = w * m.centre.coords;
+            let wz = w * (m.centre.coords - base(*ti));
             for r in 0..k {
                 for c in 0..k {
                     let f = basis[r] * basis[c];
@@ -304,7 +325,7 @@ impl TargetTrack {
             }
         }
         let Some(coefficients) = ata.lu().solve(&atb) else {
-            return Some(m_last.centre);
+            return Some(m_last.centre - base(t_last) + base(t));
         };
         let accelerated = dt.min(ACCELERATION_HORIZON_S);
         let at = [
@@ -312,11 +333,13 @@ impl TargetTrack {
             dt,
             0.5 * accelerated * accelerated + accelerated * (dt - accelerated),
         ];
-        let predicted = Point3::from(Vector3::<f64>::from_fn(|axis, _| {
-            (0..k)
-                .map(|r| coefficients[3 * r + axis] * at[r])
-                .sum::<f64>()
-        }));
+        let predicted = Point3::from(
+            Vector3::<f64>::from_fn(|axis, _| {
+                (0..k)
+                    .map(|r| coefficients[3 * r + axis] * at[r])
+                    .sum::<f64>()
+            }) + base(t),
+        );
         predicted
             .coords
             .iter()
@@ -373,5 +396,84 @@ mod tests {
             .seen
             .push_back((2.0, whole(path(2.0) + Vector3::new(1.0, 1.0, 0.0))));
         assert!((fooled.predict(3.0).expect("tracked") - path(3.0)).norm() > 0.5);
+    }
+
+    /// A sighting of one camera looking along `sight`: only the two directions across it.
+    fn across(centre: Point3<f64>, sight: Vector3<f64>) -> SphereMeasurement {
+        let d = sight.normalize();
+        SphereMeasurement {
+            centre,
+            information: Matrix3::identity() - d * d.transpose() + Matrix3::identity() * 1e-3,
+        }
+    }
+
+    /// SPEC's target path (frame of the first joint).
+    fn spec_path(t: f64) -> Point3<f64> {
+        use std::f64::consts::PI;
+        Point3::new(
+            3.0 * (PI * t / 20.0).cos(),
+            4.0 * (PI * t / 14.0).sin() + 0.5,
+            (PI * t / 18.0).sin() + 4.5,
+        )
+    }
+
+    /// A track of `path` seen for `seconds` at 30 Hz, whole for 2 s, then by one camera for 1 s
+    /// (its depth unmeasured), then not at all for 1 s, over and over; measured 4 mm off at random.
+    fn seen_in_bursts(path: impl Fn(f64) -> Point3<f64>, seconds: f64) -> TargetTrack {
+        let mut track = TargetTrack::default();
+        let mut state = 0x2545_f491_4f6c_dd1d_u64;
+        let mut noise = || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+        };
+        for k in 0..(seconds * 30.0) as usize {
+            let t = k as f64 / 30.0;
+            let p = path(t) + Vector3::new(noise(), noise(), noise()) * 0.004;
+            match t % 4.0 {
+                phase if phase < 2.0 => track.observe(t, whole(p)),
+                phase if phase < 3.0 => track.observe(t, across(p, Vector3::x())),
+                _ => {}
+            }
+        }
+        track
+    }
+
+    #[test]
+    fn a_periodic_target_is_predicted_through_long_gaps() {
+        // 60 s of sightings, then hidden for 4 s.
+        let track = seen_in_bursts(spec_path, 60.0);
+        assert!(
+            track.periodic.iter().all(Option::is_some),
+            "{:?}",
+            track.periodic
+        );
+        let worst = (0..=40)
+            .map(|k| 60.0 + k as f64 * 0.1)
+            .map(|t| (track.predict(t).expect("tracked") - spec_path(t)).norm())
+            .fold(0.0, f64::max);
+        assert!(worst < 0.01, "periodic: {worst} m off within 4 s");
+        // The local fit alone, over the same gap.
+        let worst_locally = (0..=40)
+            .map(|k| 60.0 + k as f64 * 0.1)
+            .map(|t| (track.predict_locally(t).expect("tracked") - spec_path(t)).norm())
+            .fold(0.0, f64::max);
+        assert!(worst_locally > 0.05, "local fit: {worst_locally} m off");
+    }
+
+    #[test]
+    fn a_target_that_is_not_periodic_is_left_to_the_local_fit() {
+        // Speeding up (a chirp) in x and y, steady in z: only z is one sinusoid.
+        let chirp = |t: f64| Point3::new(3.0 * (0.002 * t * t).cos(), 0.02 * t * t, 5.0);
+        let track = seen_in_bursts(chirp, 60.0);
+        assert_eq!(track.periodic[0], None);
+        assert_eq!(track.periodic[1], None);
+        let (t, p) = (61.0, track.predict(61.0).expect("tracked"));
+        let local = track.predict_locally(t).expect("tracked");
+        assert_eq!((p.x, p.y), (local.x, local.y));
+        // Too short a history for any periodic fit.
+        let track = seen_in_bursts(spec_path, PERIODIC_MIN_SPAN_S - 1.0);
+        assert_eq!(track.periodic, [None; 3]);
     }
 }

@@ -6,8 +6,15 @@
 //! two centres are triangulated, correcting for the offset between a sphere's image centre and its
 //! centre's projection.
 //!
+//! Where it cannot be located whole, what the images show of it near where its track predicts it
+//! is measured, with how well each direction is: pieces of its outline in one camera or both (a
+//! camera measures the two directions across its line of sight), and in a camera where nothing of
+//! it shows but a marker's disc lies there, the disc it hides behind (its centre within the
+//! difference of the two image radii of the disc's).
+//!
 //! Pure maths, no Bevy, no ground truth: the inputs are the orange regions found in each image,
-//! the camera calibrations and the target's radius.
+//! the camera calibrations, the target's radius, the prediction and the markers as the joint
+//! estimate has them.
 
 use nalgebra::{Matrix3, Point3, Vector2, Vector3};
 
@@ -623,6 +630,48 @@ mod tests {
                 .expect(m);
             assert!((found - p).norm() < 0.02, "{m}: {found} vs {p}");
         }
+    }
+
+    #[test]
+    fn pieces_near_the_prediction_and_a_marker_hiding_it_measure_the_target() {
+        let centre = Point3::new(2.0, 3.0, 5.0);
+        let cams = cameras();
+        let v = views(&centre, 0.25);
+        // Camera1 sees nothing of it: a marker of radius 0.3 m, 2 cm off its centre, hides it.
+        // Camera2 sees its left third.
+        let (c2, r2) = v[1];
+        let regions = vec![
+            vec![],
+            vec![disc_region(c2, r2, |u, _| u > c2.x - 0.35 * r2)],
+        ];
+        let marker = centre + Vector3::new(0.02, 0.0, 0.02);
+        let disc = |c: &CameraCalibration| {
+            let image = c.project_sphere(&marker, 0.3).expect("in view");
+            Some((image.centre, (image.area / std::f64::consts::PI).sqrt()))
+        };
+        let hiding = MarkerScene {
+            centres: vec![marker],
+            radii: vec![0.3],
+            discs: vec![vec![disc(&cams[0])], vec![None]],
+        };
+        let predicted = centre + Vector3::new(0.1, 0.1, -0.1);
+        let mut locator = TargetLocator::new(cams.clone(), 0.25);
+        let seen = locator.locate(&regions, Some(predicted), &hiding);
+        assert_eq!(seen.position, None, "too little for a position");
+        let states: Vec<TargetSeen> = seen.sightings.iter().map(|s| s.seen).collect();
+        assert_eq!(states, [TargetSeen::Behind, TargetSeen::Piece]);
+        let m = seen.measurement.expect("measured");
+        let error = m.centre - centre;
+        // Camera2 measures x and z to the outline; camera1's marker bounds y to the difference
+        // of the two image radii (about 5 cm here).
+        assert!(error.x.abs() < 0.01 && error.z.abs() < 0.01, "{error}");
+        assert!(error.y.abs() < 0.05, "{error}");
+        // Without the marker, y stays where it was predicted.
+        let seen = locator.locate(&regions, Some(predicted), &MarkerScene::default());
+        let error = seen.measurement.expect("measured").centre - centre;
+        assert!(error.y > 0.08, "{error}");
+        // Without a prediction, no piece counts.
+        assert_eq!(locator.locate(&regions, None, &hiding).measurement, None);
     }
 
     #[test]

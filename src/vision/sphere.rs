@@ -433,6 +433,58 @@ mod tests {
     }
 
     #[test]
+    fn one_view_measures_the_two_directions_across_its_line_of_sight() {
+        let cams = cameras();
+        let centre = Point3::new(1.0, 2.0, 5.5);
+        // Camera1 (looking along -x) sees the left half of the outline; camera2 nothing.
+        let arc = outline(&cams[0], &centre, 0.25, (1.6, 4.7));
+        let views = vec![Some(SphereView::Rim(arc)), None];
+        // Predicted 0.4 m off in depth (x) and 5 cm off across (y, z).
+        let start = centre + Vector3::new(0.4, 0.05, -0.05);
+        let m = measure_sphere(&cams, &views, 0.25, start).expect("measured");
+        let sight = (centre - cams[0].position).normalize();
+        let error = m.centre - centre;
+        let across = error - sight * error.dot(&sight);
+        assert!(across.norm() < 0.01, "{across} across the line of sight");
+        // The depth stays where it was predicted: the image's size is not taken for it.
+        assert!((error.dot(&sight) - (start - centre).dot(&sight)).abs() < 0.05);
+        let eigen = m.information.symmetric_eigen();
+        let weakest = eigen.eigenvalues.imin();
+        assert!(eigen.eigenvalues[weakest] < 1e-2 * eigen.eigenvalues.max());
+        assert!(eigen.eigenvectors.column(weakest).dot(&sight).abs() > 0.99);
+        assert!(m.measured_distance(&(centre + sight * 1.0)) < 0.02);
+        // Both cameras: every direction measured.
+        let views = vec![
+            Some(SphereView::Rim(outline(
+                &cams[0],
+                &centre,
+                0.25,
+                (1.6, 4.7),
+            ))),
+            Some(SphereView::Rim(outline(
+                &cams[1],
+                &centre,
+                0.25,
+                (0.0, 3.0),
+            ))),
+        ];
+        let m = measure_sphere(&cams, &views, 0.25, start).expect("measured");
+        assert!(
+            (m.centre - centre).norm() < 0.01,
+            "{} vs {centre}",
+            m.centre
+        );
+        let eigen = m.information.symmetric_eigenvalues();
+        assert!(eigen.min() > 0.1 * eigen.max());
+        // An outline of the wrong size fits nothing, one camera alone too.
+        let views = vec![
+            Some(SphereView::Rim(outline(&cams[0], &centre, 0.5, (1.6, 4.7)))),
+            None,
+        ];
+        assert!(measure_sphere(&cams, &views, 0.25, start).is_none());
+    }
+
+    #[test]
     fn one_view_a_wrong_size_or_slivers_locate_nothing() {
         let cams = cameras();
         let centre = Point3::new(1.5, -2.0, 7.0);
