@@ -30,6 +30,8 @@ pub(crate) struct TargetTrack {
     periodic: [Option<Periodic>; 3],
     /// When the periodic motion was last fitted.
     fitted_at: Option<f64>,
+    /// Per coordinate, the best weight it was measured with in the history, at that fit.
+    strongest: Vector3<f64>,
 }
 
 /// One coordinate moving as `offset + a cos(omega t) + b sin(omega t)`.
@@ -66,6 +68,11 @@ const PERIODIC_MAX_RMS_M: f64 = 0.015;
 /// A sighting measures a coordinate well, for the periodic fit's check, with at least this fraction
 /// of the best weight of that coordinate in the history.
 const STRONG_WEIGHT: f64 = 0.1;
+/// How long past the last good sighting the curvature of the deviation from the periodic motion is
+/// carried (s); see [`TargetTrack::deviation`].
+const DEVIATION_CURVATURE_S: f64 = 0.25;
+/// How long past the last good sighting the slope of that deviation is carried (s).
+const DEVIATION_SLOPE_S: f64 = 0.5;
 /// The periodic fit predicts at most this long past the last sighting (s).
 const PERIODIC_MAX_EXTRAPOLATION_S: f64 = 20.0;
 
@@ -157,6 +164,12 @@ impl TargetTrack {
         if self.fitted_at.is_none_or(|at| t >= at + REFIT_S) {
             self.fitted_at = Some(t);
             self.periodic = self.fit_periodic();
+            self.strongest = Vector3::from_fn(|a, _| {
+                self.history
+                    .iter()
+                    .map(|(_, _, w)| w[a])
+                    .fold(0.0, f64::max)
+            });
         }
     }
 
@@ -255,39 +268,77 @@ impl TargetTrack {
         ))
     }
 
-    /// Where the target is at time `t`: the periodic motion where it was fitted, plus the local
-    /// fit of the recent sightings' deviation from it (all of the sightings where there is none).
+    /// Where the target is at time `t`: per coordinate, the periodic motion where it was fitted,
+    /// corrected by the recent sightings' deviation from it; the local fit of the recent
+    /// sightings for the others.
     pub(crate) fn predict(&self, t: f64) -> Option<Point3<f64>> {
+        let local = self.predict_locally(t)?;
         let &(t_last, _) = self.seen.back()?;
-        if t - t_last > PERIODIC_MAX_EXTRAPOLATION_S || self.periodic.iter().all(Option::is_none) {
-            return self.predict_locally(t);
+        if t - t_last > PERIODIC_MAX_EXTRAPOLATION_S {
+            return Some(local);
         }
-        let base =
-            |t: f64| Vector3::from_fn(|axis, _| self.periodic[axis].map_or(0.0, |p| p.at(t)));
-        // The deviation's acceleration, fitted over a second or two and carried through a gap,
-        // would add more noise than it corrects where the periodic motion carries every
-        // coordinate's curvature.
-        let order = if self.periodic.iter().all(Option::is_some) {
-            1
-        } else {
-            2
+        Some(Point3::from(Vector3::from_fn(|axis, _| {
+            self.periodic[axis].map_or(local[axis], |p| p.at(t) + self.deviation(axis, &p, t))
+        })))
+    }
+
+    /// The recent sightings' deviation from the periodic motion `p` of one coordinate, carried to
+    /// `t`: a parabola fitted to the deviations of those in the window that measure the coordinate
+    /// well (only those: a target hidden behind a marker only bounds it), its curvature carried
+    /// [`DEVIATION_CURVATURE_S`] and its slope [`DEVIATION_SLOPE_S`] at most (what the periodic
+    /// motion does not explain is followed closely while the target is seen, and a gap does not
+    /// blow up the noise of so short a fit: the end slope of a parabola fitted over 1.5 s to
+    /// sightings 4 mm apart is off by several mm/s); none without such sightings.
+    fn deviation(&self, axis: usize, p: &Periodic, t: f64) -> f64 {
+        let strong: Vec<(f64, f64, f64)> = self
+            .seen
+            .iter()
+            .filter_map(|(ti, m)| {
+                let covariance = m.information.try_inverse()?;
+                let w = 1.0 / covariance[(axis, axis)].max(1e-12);
+                (w >= STRONG_WEIGHT * self.strongest[axis])
+                    .then(|| (*ti, m.centre[axis] - p.at(*ti), w))
+            })
+            .collect();
+        let (Some(&(t_first, _, _)), Some(&(t_last, _, _))) = (strong.first(), strong.last())
+        else {
+            return 0.0;
         };
-        self.fit_locally(t, &base, order)
+        // Weighted least squares of d(s) = a + b s + c s^2 / 2, s = time - t_last, the order
+        // dropping with the sightings' spread in time.
+        let span = t_last - t_first;
+        // (A slope from a short span is mostly noise, carried through a gap.)
+        let k = match (strong.len(), span) {
+            (n, span) if n >= 6 && span >= 1.0 => 3,
+            (n, span) if n >= 4 && span >= 0.8 => 2,
+            _ => 1,
+        };
+        let mut ata = nalgebra::Matrix3::<f64>::zeros();
+        let mut atb = Vector3::<f64>::zeros();
+        for &(ti, d, w) in &strong {
+            let s = ti - t_last;
+            let basis = Vector3::new(1.0, s, 0.5 * s * s);
+            for r in 0..k {
+                for c in 0..k {
+                    ata[(r, c)] += w * basis[r] * basis[c];
+                }
+                atb[r] += w * basis[r] * d;
+            }
+        }
+        for r in k..3 {
+            ata[(r, r)] = 1.0;
+        }
+        let Some(c) = ata.lu().solve(&atb) else {
+            return 0.0;
+        };
+        let dt = (t - t_last).max(0.0);
+        let curved = dt.min(DEVIATION_CURVATURE_S);
+        let sloped = dt.min(DEVIATION_SLOPE_S);
+        c[0] + c[1] * sloped + c[2] * (0.5 * curved * curved + curved * (sloped - curved))
     }
 
     /// The prediction of the local fit alone.
     fn predict_locally(&self, t: f64) -> Option<Point3<f64>> {
-        self.fit_locally(t, &|_| Vector3::zeros(), 2)
-    }
-
-    /// The local fit of the sightings less `base` (of time), extrapolated to `t`, plus `base(t)`;
-    /// of polynomial order `max_order` at most.
-    fn fit_locally(
-        &self,
-        t: f64,
-        base: &dyn Fn(f64) -> Vector3<f64>,
-        max_order: usize,
-    ) -> Option<Point3<f64>> {
         let &(t_last, ref m_last) = self.seen.back()?;
         let (t_first, _) = *self.seen.front()?;
         let span = t_last - t_first;
@@ -300,8 +351,7 @@ impl TargetTrack {
             (n, span) if n >= 6 && span >= 0.8 => 2,
             (n, span) if n >= 2 && span >= 0.1 => 1,
             _ => 0,
-        }
-        .min(max_order);
+        };
         let k = order + 1;
         let mut ata = DMatrix::<f64>::zeros(3 * k, 3 * k);
         let mut atb = DVector::<f64>::zeros(3 * k);
@@ -309,7 +359,7 @@ impl TargetTrack {
             let s = ti - t_last;
             let basis = [1.0, s, 0.5 * s * s];
             let w = &m.information;
-            let wz = w * (m.centre.coords - base(*ti));
+            let wz = w * m.centre.coords;
             for r in 0..k {
                 for c in 0..k {
                     let f = basis[r] * basis[c];
@@ -325,7 +375,7 @@ impl TargetTrack {
             }
         }
         let Some(coefficients) = ata.lu().solve(&atb) else {
-            return Some(m_last.centre - base(t_last) + base(t));
+            return Some(m_last.centre);
         };
         let accelerated = dt.min(ACCELERATION_HORIZON_S);
         let at = [
@@ -333,13 +383,11 @@ impl TargetTrack {
             dt,
             0.5 * accelerated * accelerated + accelerated * (dt - accelerated),
         ];
-        let predicted = Point3::from(
-            Vector3::<f64>::from_fn(|axis, _| {
-                (0..k)
-                    .map(|r| coefficients[3 * r + axis] * at[r])
-                    .sum::<f64>()
-            }) + base(t),
-        );
+        let predicted = Point3::from(Vector3::<f64>::from_fn(|axis, _| {
+            (0..k)
+                .map(|r| coefficients[3 * r + axis] * at[r])
+                .sum::<f64>()
+        }));
         predicted
             .coords
             .iter()
