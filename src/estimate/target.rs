@@ -37,6 +37,9 @@ pub const PREDICTED_MARGIN_PX: f64 = 10.0;
 /// of half its radius), and never tighter than this (px).
 pub const HIDDEN_MIN_SLACK_PX: f64 = 1.0;
 
+/// A sphere's image disc: centre and radius (px).
+pub type ImageDisc = (Vector2<f64>, f64);
+
 /// The markers as the joint estimate has them: the end effector's marker hides the target when
 /// the end effector is on it, and a marker's edge against the target is the target's outline where
 /// the marker lies behind it.
@@ -47,7 +50,7 @@ pub struct MarkerScene {
     /// Each marker's radius (m).
     pub radii: Vec<f64>,
     /// Per camera, per marker: its image disc (centre, radius; px) where it was seen whole.
-    pub discs: Vec<Vec<Option<(Vector2<f64>, f64)>>>,
+    pub discs: Vec<Vec<Option<ImageDisc>>>,
 }
 
 /// How one camera's image counted for the target in one frame pair.
@@ -338,7 +341,7 @@ impl TargetLocator {
         // Hidden: not a pixel of the target's colour near where it is predicted.
         for (c, view) in views.iter().enumerate() {
             if view.is_none() {
-                let discs: Vec<(Vector2<f64>, f64)> = markers
+                let discs: Vec<ImageDisc> = markers
                     .discs
                     .get(c)
                     .map(|d| d.iter().flatten().copied().collect())
@@ -360,12 +363,12 @@ impl TargetLocator {
         &self,
         c: usize,
         predicted: Point3<f64>,
-        discs: &[(Vector2<f64>, f64)],
+        discs: &[ImageDisc],
     ) -> Option<SphereMeasurement> {
         let camera = self.cameras.get(c)?;
         let image = camera.project_sphere(&predicted, self.radius)?;
         let radius = (image.area / std::f64::consts::PI).sqrt();
-        let offset = |d: &(Vector2<f64>, f64)| (d.0 - image.centre).norm();
+        let offset = |d: &ImageDisc| (d.0 - image.centre).norm();
         let &(disc_centre, disc_radius) = discs
             .iter()
             .filter(|d| d.1 > radius && offset(d) < d.1)
