@@ -1,6 +1,7 @@
 //! Closed loop on real renders: the controller steers the end effector onto the orange target it
 //! sees, from the vision estimates only; checked against physics truth.
 
+use armsight::estimate::target::TargetSeen;
 use armsight::headless::{rendering_app, run_steps};
 use armsight::report::tracking;
 use armsight::robot::RobotDescription;
@@ -73,7 +74,7 @@ fn vision_follows_the_sphere_not_the_box_beside_it() {
     // it (one camera, or short arcs) is the sphere's in the directions it measures, never the box's
     // (1.4 m away).
     let mut seen = 0;
-    let (mut both, mut rows) = (0, 0);
+    let (mut both, mut orange, mut rows) = (0, 0, 0);
     for row in &record.rows {
         let (Some(truth), Some(target)) = (row.target, &row.target_seen) else {
             continue;
@@ -90,22 +91,37 @@ fn vision_follows_the_sphere_not_the_box_beside_it() {
         }
         if let (None, Some(m)) = (target.position, target.measurement) {
             seen += 1;
+            // Pieces of its outline measure it to a few cm; a camera where it hides behind a
+            // marker's disc only bounds it to that disc (the red marker: 0.3 m radius).
+            let behind = target
+                .sightings
+                .iter()
+                .any(|s| s.seen == TargetSeen::Behind);
+            let bound = if behind { 0.15 } else { 0.05 };
             let off = m.measured_distance(&truth);
             assert!(
-                off < 0.05,
-                "at {} s a piece of the target was measured {off} m off",
+                off < bound,
+                "at {} s the target was measured {off} m off (behind a marker: {behind})",
                 row.time
             );
         }
-        // The box is always in view (an orange region in at least one camera); the sphere too,
-        // as a region of its own, except while the end effector hides it from both cameras.
-        assert!(target.sightings.iter().any(|s| s.regions >= 1) || row.time < 0.1);
+        // The box is in view (an orange region in at least one camera) but when the arm passes
+        // in front of it in both; the sphere too, as a region of its own, except while the end
+        // effector hides it from both cameras.
+        if target.sightings.iter().any(|s| s.regions >= 1) {
+            orange += 1;
+        }
         if target.sightings.iter().any(|s| s.regions >= 2) {
             both += 1;
         }
         rows += 1;
     }
-    eprintln!("both orange objects in view in {both} of {rows} frames");
+    eprintln!("both orange objects in view in {both} of {rows} frames, one in {orange}");
+    assert!(
+        orange * 50 >= rows * 49,
+        "nothing orange in view in {} of {rows} frames",
+        rows - orange
+    );
     assert!(
         both * 2 > rows,
         "sphere and box were seen apart in only {both} of {rows} frames"
