@@ -216,9 +216,9 @@ impl TargetLocator {
                     .or_else(|| expected.and_then(|_| Self::best_fit(&regions[c], None)))
             })
             .collect();
-        // A start: both circles triangulated, or else where the target was last seen. Then the
-        // sphere's centre fitted to the free rims in both images at once, so that a short arc in
-        // one image (the arm hiding most of the sphere there) still counts.
+        // A start: both circles triangulated, or else where it is predicted or was last seen.
+        // Then the sphere's centre fitted to the free rims in both images at once, so that a short
+        // arc in one image (the arm hiding most of the sphere there) still counts.
         let start = self.triangulate(&fits).or(near);
         let joint = start.and_then(|s| self.fit_rims(&regions[..n], s, markers));
         let position = joint.as_ref().map(|(p, _)| *p);
