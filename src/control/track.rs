@@ -101,6 +101,12 @@ const ACCELERATION_HORIZON_S: f64 = 2.0;
 /// The target is not extrapolated further than this past its last observation (s).
 const MAX_EXTRAPOLATION_S: f64 = 4.0;
 
+/// Per coordinate, how well a measurement measures it with the others free (1 / its variance).
+fn coordinate_weights(m: &SphereMeasurement) -> Option<Vector3<f64>> {
+    let covariance = m.information.try_inverse()?;
+    Some(Vector3::from_fn(|a, _| 1.0 / covariance[(a, a)].max(1e-12)))
+}
+
 /// Whether a measurement measures every direction (see [`WHOLE_RATIO`]).
 fn is_whole(m: &SphereMeasurement) -> bool {
     let e = m.information.symmetric_eigenvalues();
@@ -148,11 +154,9 @@ impl TargetTrack {
         {
             return;
         }
-        // Per coordinate, how well it is measured with the others free (1 / covariance).
-        let Some(covariance) = m.information.try_inverse() else {
+        let Some(weight) = coordinate_weights(m) else {
             return;
         };
-        let weight = Vector3::from_fn(|a, _| 1.0 / covariance[(a, a)].max(1e-12));
         self.history.push_back((t, m.centre.coords, weight));
         while self
             .history
@@ -163,13 +167,13 @@ impl TargetTrack {
         }
         if self.fitted_at.is_none_or(|at| t >= at + REFIT_S) {
             self.fitted_at = Some(t);
-            self.periodic = self.fit_periodic();
             self.strongest = Vector3::from_fn(|a, _| {
                 self.history
                     .iter()
                     .map(|(_, _, w)| w[a])
                     .fold(0.0, f64::max)
             });
+            self.periodic = self.fit_periodic();
         }
     }
 
@@ -198,9 +202,10 @@ impl TargetTrack {
                     .map_or(f64::INFINITY, |(_, c)| c)
             };
             let step = 1.0 / (PERIODIC_GRID - 1) as f64;
-            let best = (0..PERIODIC_GRID)
+            let (best, _) = (0..PERIODIC_GRID)
                 .map(|k| k as f64 * step)
-                .min_by(|a, b| cost(omega_of(*a)).total_cmp(&cost(omega_of(*b))))?;
+                .map(|x| (x, cost(omega_of(x))))
+                .min_by(|a, b| a.1.total_cmp(&b.1))?;
             // Golden-section refinement between the neighbours of the best period.
             let (mut lo, mut hi) = ((best - step).max(0.0), (best + step).min(1.0));
             let g = (5f64.sqrt() - 1.0) / 2.0;
@@ -216,11 +221,7 @@ impl TargetTrack {
             let (fit, _) = self.sinusoid(axis, omega, t_last)?;
             // The sightings that measure this coordinate well (not those that only bound it, as a
             // target hidden behind a marker does): none of them recent is no evidence against.
-            let strongest = self
-                .history
-                .iter()
-                .map(|(_, _, w)| w[axis])
-                .fold(0.0, f64::max);
+            let strongest = self.strongest[axis];
             let explains = |from: f64| {
                 let (mut sum, mut n) = (0.0, 0);
                 for (t, z, w) in self.history.iter().filter(|(t, _, _)| *t >= from) {
@@ -294,8 +295,7 @@ impl TargetTrack {
             .seen
             .iter()
             .filter_map(|(ti, m)| {
-                let covariance = m.information.try_inverse()?;
-                let w = 1.0 / covariance[(axis, axis)].max(1e-12);
+                let w = coordinate_weights(m)?[axis];
                 (w >= STRONG_WEIGHT * self.strongest[axis])
                     .then(|| (*ti, m.centre[axis] - p.at(*ti), w))
             })
