@@ -12,6 +12,9 @@ pub mod scenario;
 pub mod sim;
 pub mod vision;
 
+#[cfg(test)]
+mod test_rng;
+
 #[cfg(not(target_arch = "wasm32"))]
 pub mod headless;
 #[cfg(not(target_arch = "wasm32"))]

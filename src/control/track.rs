@@ -273,13 +273,27 @@ impl TargetTrack {
     /// corrected by the recent sightings' deviation from it; the local fit of the recent
     /// sightings for the others.
     pub(crate) fn predict(&self, t: f64) -> Option<Point3<f64>> {
-        let local = self.predict_locally(t)?;
         let &(t_last, _) = self.seen.back()?;
-        if t - t_last > PERIODIC_MAX_EXTRAPOLATION_S {
-            return Some(local);
+        if t - t_last > PERIODIC_MAX_EXTRAPOLATION_S || self.periodic.iter().all(Option::is_none) {
+            return self.predict_locally(t);
         }
+        // The local fit only for the coordinates without a periodic motion.
+        let local = match self.periodic.iter().any(Option::is_none) {
+            true => Some(self.predict_locally(t)?),
+            false => None,
+        };
+        // Per sighting in the window, the weight of each coordinate, once for all three.
+        let weights: Vec<Option<Vector3<f64>>> = self
+            .seen
+            .iter()
+            .map(|(_, m)| coordinate_weights(m))
+            .collect();
         Some(Point3::from(Vector3::from_fn(|axis, _| {
-            self.periodic[axis].map_or(local[axis], |p| p.at(t) + self.deviation(axis, &p, t))
+            match self.periodic[axis] {
+                Some(p) => p.at(t) + self.deviation(axis, &p, t, &weights),
+                // Made above whenever a coordinate has no periodic motion.
+                None => local.map_or(f64::NAN, |l| l[axis]),
+            }
         })))
     }
 
@@ -290,12 +304,20 @@ impl TargetTrack {
     /// motion does not explain is followed closely while the target is seen, and a gap does not
     /// blow up the noise of so short a fit: the end slope of a parabola fitted over 1.5 s to
     /// sightings 4 mm apart is off by several mm/s); none without such sightings.
-    fn deviation(&self, axis: usize, p: &Periodic, t: f64) -> f64 {
+    /// `weights` are [`coordinate_weights`] of each sighting in the window.
+    fn deviation(
+        &self,
+        axis: usize,
+        p: &Periodic,
+        t: f64,
+        weights: &[Option<Vector3<f64>>],
+    ) -> f64 {
         let strong: Vec<(f64, f64, f64)> = self
             .seen
             .iter()
-            .filter_map(|(ti, m)| {
-                let w = coordinate_weights(m)?[axis];
+            .zip(weights)
+            .filter_map(|((ti, m), w)| {
+                let w = (*w)?[axis];
                 (w >= STRONG_WEIGHT * self.strongest[axis])
                     .then(|| (*ti, m.centre[axis] - p.at(*ti), w))
             })
@@ -401,6 +423,7 @@ mod tests {
     use nalgebra::Matrix3;
 
     use super::*;
+    use crate::test_rng::Xorshift;
 
     /// A sighting that measures every direction alike.
     fn whole(centre: Point3<f64>) -> SphereMeasurement {
@@ -469,13 +492,8 @@ mod tests {
     /// (its depth unmeasured), then not at all for 1 s, over and over; measured 4 mm off at random.
     fn seen_in_bursts(path: impl Fn(f64) -> Point3<f64>, seconds: f64) -> TargetTrack {
         let mut track = TargetTrack::default();
-        let mut state = 0x2545_f491_4f6c_dd1d_u64;
-        let mut noise = || {
-            state ^= state << 13;
-            state ^= state >> 7;
-            state ^= state << 17;
-            (state >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
-        };
+        let mut rng = Xorshift::new(0x2545_f491_4f6c_dd1d);
+        let mut noise = || rng.uniform() * 2.0 - 1.0;
         for k in 0..(seconds * 30.0) as usize {
             let t = k as f64 / 30.0;
             let p = path(t) + Vector3::new(noise(), noise(), noise()) * 0.004;

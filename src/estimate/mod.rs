@@ -77,6 +77,13 @@ pub struct MarkerDetection {
     pub area: u64,
 }
 
+impl MarkerDetection {
+    /// The radius (px) of the disc of the blob's area.
+    pub fn radius(&self) -> f64 {
+        (self.area as f64 / std::f64::consts::PI).sqrt()
+    }
+}
+
 /// The outcome of one frame pair.
 #[derive(Clone, Debug, PartialEq)]
 pub struct JointEstimate {
@@ -278,7 +285,7 @@ impl JointEstimator {
                     Visibility::Partial => {
                         let rim = predicted[c][m]
                             .and_then(|image| {
-                                let radius = (image.area / std::f64::consts::PI).sqrt();
+                                let radius = image.radius();
                                 let camera = self.cameras[c].position;
                                 let depth = |k: usize| (centres[k] - camera).norm();
                                 // Only markers (the target's depth is not known here).
@@ -498,6 +505,7 @@ impl JointEstimator {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::test_rng::Xorshift;
 
     fn estimator(
         estimated: [bool; 4],
@@ -586,7 +594,7 @@ mod tests {
             let image = cameras[0]
                 .project_sphere(&centres[red], radii[red])
                 .unwrap();
-            let r_px = (image.area / std::f64::consts::PI).sqrt();
+            let r_px = image.radius();
             blobs[0][red].area = (image.area * 0.5) as u64;
             blobs[0][red].centroid = image.centre + Vector2::new(-0.42 * r_px, 0.0);
             let mut regions = vec![vec![Vec::new(); 4]; 2];
@@ -622,7 +630,7 @@ mod tests {
             let image = cameras[0]
                 .project_sphere(&k.marker_centres(&q)[red], radii[red])
                 .unwrap();
-            let r_px = (image.area / std::f64::consts::PI).sqrt();
+            let r_px = image.radius();
             blobs[0][red].area = (image.area * 0.1) as u64;
             blobs[0][red].centroid = image.centre + Vector2::new(-0.8 * r_px, 0.0);
             let e = est.estimate(&blobs, &vec![vec![Vec::new(); 4]; 2]);
@@ -643,13 +651,8 @@ mod tests {
     #[test]
     fn garbage_blobs_give_finite_in_limit_angles() {
         let (mut est, _, _, _) = estimator([true; 4]);
-        let mut state = 0x2545f4914f6cdd1du64;
-        let mut next = move || {
-            state ^= state << 13;
-            state ^= state >> 7;
-            state ^= state << 17;
-            (state >> 11) as f64 / (1u64 << 53) as f64
-        };
+        let mut rng = Xorshift::new(0x2545f4914f6cdd1d);
+        let mut next = move || rng.uniform();
         for _ in 0..200 {
             let blobs: Vec<Vec<Blob>> = (0..2)
                 .map(|_| {

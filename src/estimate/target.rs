@@ -18,6 +18,7 @@
 
 use nalgebra::{Matrix3, Point3, Vector2, Vector3};
 
+use crate::estimate::{JointEstimate, JointEstimator, Visibility};
 use crate::vision::camera::triangulate;
 use crate::vision::sphere::{
     CENTRE_SIGMA_PX, MAX_REPROJECTION_PX, MAX_RIM_RMS_PX, MEASURE_PULL, MIN_RIM, MIN_RIM_SECTORS,
@@ -51,6 +52,31 @@ pub struct MarkerScene {
     pub radii: Vec<f64>,
     /// Per camera, per marker: its image disc (centre, radius; px) where it was seen whole.
     pub discs: Vec<Vec<Option<ImageDisc>>>,
+}
+
+impl MarkerScene {
+    /// The markers as `estimator` has them in `estimate`: centres at its joint angles, and the
+    /// discs of those seen whole.
+    pub fn of(estimator: &JointEstimator, estimate: &JointEstimate) -> Self {
+        Self {
+            centres: estimator.marker_centres(&estimate.q),
+            radii: estimator.marker_radii().to_vec(),
+            discs: estimate
+                .detections
+                .iter()
+                .map(|camera| {
+                    camera
+                        .iter()
+                        .map(|d| {
+                            d.centroid
+                                .filter(|_| d.visibility == Visibility::Whole)
+                                .map(|c| (c, d.radius()))
+                        })
+                        .collect()
+                })
+                .collect(),
+        }
+    }
 }
 
 /// How one camera's image counted for the target in one frame pair.
@@ -186,7 +212,7 @@ impl TargetLocator {
     /// The image radius (px) of the sphere at `centre` in camera `c`.
     fn image_radius(&self, c: usize, centre: &Point3<f64>) -> Option<f64> {
         let image = self.cameras[c].project_sphere(centre, self.radius)?;
-        Some((image.area / std::f64::consts::PI).sqrt())
+        Some(image.radius())
     }
 
     /// The best circle among a camera's regions, of image radius `radius` (px) if given.
@@ -283,7 +309,7 @@ impl TargetLocator {
             .zip(&self.cameras)
             .map(|(rs, cam)| {
                 let image = cam.project_sphere(&near, self.radius)?;
-                let radius = (image.area / std::f64::consts::PI).sqrt();
+                let radius = image.radius();
                 let depth = (near - cam.position).norm();
                 let behind = |k: usize| match (markers.centres.get(k), markers.radii.get(k)) {
                     (Some(c), Some(r)) => (c - cam.position).norm() > depth + self.radius + r,
@@ -367,7 +393,7 @@ impl TargetLocator {
     ) -> Option<SphereMeasurement> {
         let camera = self.cameras.get(c)?;
         let image = camera.project_sphere(&predicted, self.radius)?;
-        let radius = (image.area / std::f64::consts::PI).sqrt();
+        let radius = image.radius();
         let offset = |d: &ImageDisc| (d.0 - image.centre).norm();
         let &(disc_centre, disc_radius) = discs
             .iter()
@@ -541,7 +567,7 @@ mod tests {
             .iter()
             .map(|c| {
                 let image = c.project_sphere(centre, radius).expect("in view");
-                (image.centre, (image.area / std::f64::consts::PI).sqrt())
+                (image.centre, image.radius())
             })
             .collect()
     }
@@ -650,7 +676,7 @@ mod tests {
         let marker = centre + Vector3::new(0.02, 0.0, 0.02);
         let disc = |c: &CameraCalibration| {
             let image = c.project_sphere(&marker, 0.3).expect("in view");
-            Some((image.centre, (image.area / std::f64::consts::PI).sqrt()))
+            Some((image.centre, image.radius()))
         };
         let hiding = MarkerScene {
             centres: vec![marker],

@@ -9,7 +9,7 @@ use super::record::RunRecord;
 use super::{ActiveScenario, RobotModel};
 use crate::PipelineStage;
 use crate::estimate::target::{MarkerScene, TargetLocator, TargetObservation};
-use crate::estimate::{EstimatorConfig, JointEstimate, JointEstimator, Visibility};
+use crate::estimate::{EstimatorConfig, JointEstimate, JointEstimator};
 use crate::scenario::TARGET_COLOUR;
 use crate::vision::segment::marker_palette;
 use crate::vision::{Blob, PaletteColour, Region, SegmentOptions, Segmenter};
@@ -176,11 +176,12 @@ pub fn estimate_joints(
     let Some(mut perception) = perception else {
         return;
     };
+    let Perception {
+        estimator, target, ..
+    } = &mut *perception;
     for pair in &segmented.pairs {
-        let estimate = perception.estimator.estimate(&pair.blobs, &pair.regions);
-        let marker_centres = perception.estimator.marker_centres(&estimate.q);
-        let radii = perception.estimator.marker_radii().to_vec();
-        let target = perception.target.as_mut().map(|(colour, locator)| {
+        let estimate = estimator.estimate(&pair.blobs, &pair.regions);
+        let target = target.as_mut().map(|(colour, locator)| {
             let regions: Vec<Vec<Region>> = pair
                 .regions
                 .iter()
@@ -193,26 +194,7 @@ pub fn estimate_joints(
                 .and_then(|c| c.controller.predicted_target(pair.time));
             // The markers as estimated: the target hides behind the end effector's when the
             // end effector is on it.
-            let markers = MarkerScene {
-                centres: marker_centres.clone(),
-                radii: radii.clone(),
-                discs: estimate
-                    .detections
-                    .iter()
-                    .map(|camera| {
-                        camera
-                            .iter()
-                            .map(|d| {
-                                let radius = (d.area as f64 / std::f64::consts::PI).sqrt();
-                                d.centroid
-                                    .filter(|_| d.visibility == Visibility::Whole)
-                                    .map(|c| (c, radius))
-                            })
-                            .collect()
-                    })
-                    .collect(),
-            };
-            locator.locate(&regions, predicted, &markers)
+            locator.locate(&regions, predicted, &MarkerScene::of(estimator, &estimate))
         });
         record.attach_estimate(pair.time, &estimate, target.as_ref());
         latest.estimate = Some((pair.time, estimate));

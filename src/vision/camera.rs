@@ -111,6 +111,13 @@ pub struct SphereImage {
     pub area: f64,
 }
 
+impl SphereImage {
+    /// The radius (px) of the disc of the same area.
+    pub fn radius(&self) -> f64 {
+        (self.area / std::f64::consts::PI).sqrt()
+    }
+}
+
 impl CameraCalibration {
     /// A world point in camera coordinates.
     pub fn to_camera(&self, p: &Point3<f64>) -> Vector3<f64> {

@@ -64,6 +64,13 @@ pub struct Blob {
     pub bounds: [u32; 4],
 }
 
+impl Blob {
+    /// The radius (px) of the disc of the same area.
+    pub fn radius(&self) -> f64 {
+        (self.area as f64 / std::f64::consts::PI).sqrt()
+    }
+}
+
 /// Why a frame could not be segmented.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum SegmentError {
@@ -326,7 +333,7 @@ impl Region {
     /// perspective image of a sphere off the optical axis is less), 1.13 to 1.25 for a square of 10
     /// px and more, more still for rectangles and slivers.
     pub fn roundness(&self) -> f64 {
-        let equivalent = (self.blob.area as f64 / std::f64::consts::PI).sqrt();
+        let equivalent = self.blob.radius();
         self.max_radius / equivalent.max(0.5)
     }
 }
@@ -512,6 +519,7 @@ impl Segmenter {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::test_rng::Xorshift;
 
     fn palette() -> Vec<PaletteColour> {
         [
@@ -756,14 +764,6 @@ mod tests {
         );
     }
 
-    /// The next number of a xorshift generator (a non-zero `state`).
-    fn xorshift(state: &mut u64) -> u64 {
-        *state ^= *state << 13;
-        *state ^= *state >> 7;
-        *state ^= *state << 17;
-        *state
-    }
-
     proptest::proptest! {
         #![proptest_config(proptest::prelude::ProptestConfig::with_cases(64))]
 
@@ -774,8 +774,8 @@ mod tests {
             seed in proptest::prelude::any::<u64>(),
         ) {
             let s = Segmenter::new(&palette(), SegmentOptions::default());
-            let mut state = seed | 1;
-            let data: Vec<u8> = (0..w * h * 4).map(|_| xorshift(&mut state) as u8).collect();
+            let mut rng = Xorshift::new(seed);
+            let data: Vec<u8> = (0..w * h * 4).map(|_| rng.next_u64() as u8).collect();
             let blobs = s.segment(&data, w, h).unwrap();
             for b in blobs {
                 proptest::prop_assert!(b.centroid.iter().all(|c| c.is_finite()));
@@ -809,8 +809,8 @@ mod tests {
                 })
                 .chain([[158, 184, 217, 255], [136, 136, 136, 255]])
                 .collect();
-            let mut state = seed | 1;
-            let mut next = || xorshift(&mut state);
+            let mut rng = Xorshift::new(seed);
+            let mut next = || rng.next_u64();
             let mut data = Vec::with_capacity((w * h * 4) as usize);
             while data.len() < (w * h * 4) as usize {
                 let len = 1 + next() % 40;
