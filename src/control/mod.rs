@@ -16,10 +16,14 @@
 //!   the arm can reach from there: a target out of reach leaves the arm holding that pose. When the
 //!   current branch is stuck against a limit, a search from spread starts may move the arm to
 //!   another branch, only when that gets clearly closer (no hopping between branches).
-//! - **Integral action.** The step is added to the reference, not to the estimate, so a steady
-//!   lag of the motors is corrected rather than kept.
+//! - **Integral action.** The step is added to the reference, not to the estimate, and the arm's
+//!   steady offset from the reference as the estimate sees it (the motors sag under gravity) is
+//!   learnt and added to the reference, so a steady lag of the motors is corrected rather than
+//!   kept.
 //! - **Redundancy.** With more free joints than the three position coordinates, the null space of
-//!   the step pulls each joint towards the middle of its range.
+//!   the step pulls each joint towards the middle of its range, and, given where the cameras are,
+//!   moves the arm out of their lines of sight to the target's outline ([`view`]), so that the
+//!   arm does not hide the target it follows.
 
 use std::collections::VecDeque;
 
@@ -29,7 +33,9 @@ use crate::robot::{IkOptions, Kinematics, RobotDescription};
 use crate::vision::sphere::SphereMeasurement;
 
 pub mod track;
+pub mod view;
 use track::TargetTrack;
+pub use view::{ArmBodies, Viewpoints};
 
 /// Settings of the controller.
 #[derive(Clone, Debug, PartialEq)]
@@ -45,11 +51,19 @@ pub struct ControllerConfig {
     /// free, reaching out, the motors at their torque limit); lower corrects steady offsets
     /// while the reference leads.
     pub estimate_gain: f64,
+    /// Time constant (s) over which the arm's steady offset from its reference, as the estimate
+    /// sees it (the motors sag under gravity, most with the arm reaching out), is learnt and
+    /// added to the reference, so that the arm ends on the solution rather than below it
+    /// (integral action); 0 turns it off.
+    pub offset_time_s: f64,
     /// Damping `l` of the least-squares step (m): keeps steps finite at singular poses.
     pub damping: f64,
     /// Per control period, the largest move of a joint away from its limits through the null space,
     /// as a fraction of its half range (redundant chains only).
     pub null_space_gain: f64,
+    /// The cameras watching the target, for a redundant arm to keep out of their lines of sight
+    /// to it; `None`: no such pull.
+    pub viewpoints: Option<Viewpoints>,
     /// Per joint, the speed the controller commands at most (rad/s): the joint's own limit, or
     /// [`MAX_CONTROL_RATE`] if lower, so that the cameras (30 frames/s) can follow the arm.
     pub velocity_limits: Vec<f64>,
@@ -63,8 +77,10 @@ impl ControllerConfig {
             frozen,
             gain: 0.35,
             estimate_gain: 0.3,
+            offset_time_s: 3.0,
             damping: 0.05,
             null_space_gain: 0.02,
+            viewpoints: None,
             velocity_limits: robot
                 .joints
                 .iter()
@@ -120,6 +136,8 @@ pub struct ControlStep {
 #[derive(Clone, Debug)]
 pub struct JacobianController {
     kinematics: Kinematics,
+    /// The arm's solids, for what it hides from the cameras.
+    bodies: ArmBodies,
     limits: Vec<(f64, f64)>,
     config: ControllerConfig,
     /// The recent ramps, newest last, to look the reference up at a frame's time.
@@ -129,7 +147,24 @@ pub struct JacobianController {
     solution: Option<Vec<f64>>,
     /// Whether that solution reaches the target (else it is the closest pose, held).
     reached: bool,
+    /// Per joint, the arm's steady offset from its reference as the estimate sees it (rad),
+    /// learnt over [`ControllerConfig::offset_time_s`].
+    offset: Vec<f64>,
 }
+
+/// The learnt steady offset of a joint is at most this (rad): a sag, not a lost joint.
+const MAX_OFFSET: f64 = 0.1;
+/// The arm moves towards a better view of the target by at most this fraction of
+/// [`ControllerConfig::null_space_gain`] per period: the self-motion still moves the real arm's
+/// end effector while the motors lag behind it.
+const VISIBILITY_STEP: f64 = 0.3;
+/// Steps along the self-motion (rad) at which poses are tried for a better view of the target.
+const VISIBILITY_PROBES: [f64; 3] = [0.05, 0.15, 0.3];
+/// A pose must hide this much less of the target (see [`view::ArmBodies::occlusion`]) for the arm
+/// to move towards it, and the arm moves only when it hides more than this.
+const VISIBILITY_TIE: f64 = 0.02;
+/// The steady offset is learnt only with the end effector (as seen) this near the target (m).
+const OFFSET_NEAR_M: f64 = 0.1;
 
 /// The fastest the controller moves a joint (rad/s): several times what following SPEC's target
 /// needs (about 0.2 rad/s), and slow enough that no joint turns more than 0.05 rad between frames.
@@ -157,6 +192,7 @@ impl JacobianController {
     pub fn new(robot: &RobotDescription, config: ControllerConfig, start: &[f64]) -> Self {
         let kinematics = Kinematics::new(robot);
         let limits = kinematics.limits();
+        let n = limits.len();
         let start: Vec<f64> = start
             .iter()
             .zip(&limits)
@@ -171,6 +207,7 @@ impl JacobianController {
             to: start,
         });
         Self {
+            bodies: ArmBodies::new(robot, &kinematics),
             kinematics,
             limits,
             config,
@@ -178,6 +215,7 @@ impl JacobianController {
             target: TargetTrack::default(),
             solution: None,
             reached: false,
+            offset: vec![0.0; n],
         }
     }
 
@@ -255,7 +293,7 @@ impl JacobianController {
                 // pose to a target out of reach: there the pull away from a limit the pose needs
                 // (joint4 fully bent) and the solve's return to it would shake the held arm.
                 if self.redundant() && self.reached {
-                    let pull = self.null_space_pull(&start);
+                    let pull = self.null_space_pull(&start, &here);
                     let inside = (0..n).all(|i| {
                         let (lo, hi) = self.limits[i];
                         (lo..=hi).contains(&(start[i] + pull[i]))
@@ -267,7 +305,13 @@ impl JacobianController {
                 let solution_now = self.solve(&here, &start);
                 self.reached = (self.kinematics.end_effector(&solution_now) - here).norm() <= 1e-3;
                 let solution_next = self.solve(&next, &solution_now);
-                let dq = self.step(&q_now, &r_now, &solution_now, &solution_next, period);
+                let lag = self.lag(&q_now, &r_now);
+                // Learnt only while the arm is on a target it reaches: on the way there, at
+                // the speed limits, the lag is the motors' dynamic lag, not a steady offset.
+                if self.reached && (end_effector - here).norm() <= OFFSET_NEAR_M {
+                    self.learn_offset(&lag, period);
+                }
+                let dq = self.step(&lag, &r_now, &solution_now, &solution_next, period);
                 self.solution = Some(solution_now);
                 dq
             }
@@ -389,35 +433,62 @@ impl JacobianController {
             .sum()
     }
 
+    /// How far the arm, as seen, is behind the reference `r_now` (rad): the motors' lag and
+    /// any steady offset, which the estimate corrects. With joints to spare, only its part that
+    /// moves the end effector: along the self-motion the arm has no task, and feeding back the
+    /// estimate's noise there (the direction the images see least well) set the arm swinging.
+    fn lag(&self, q_now: &[f64], r_now: &[f64]) -> Vec<f64> {
+        let n = q_now.len();
+        let lag: Vec<f64> = (0..n)
+            .map(|i| match self.config.frozen[i] {
+                true => 0.0,
+                false => r_now[i] - q_now[i],
+            })
+            .collect();
+        match self.redundant() {
+            true => self.task_part(q_now, &lag),
+            false => lag,
+        }
+    }
+
+    /// Moves the learnt steady offset towards this period's `lag` (a first-order filter of time
+    /// constant [`ControllerConfig::offset_time_s`]), within [`MAX_OFFSET`].
+    fn learn_offset(&mut self, lag: &[f64], period: f64) {
+        let tau = self.config.offset_time_s;
+        if !(tau > 0.0) {
+            return;
+        }
+        let rate = 1.0 - (-period.max(0.0) / tau).exp();
+        for (offset, &l) in self.offset.iter_mut().zip(lag) {
+            if l.is_finite() {
+                *offset = (*offset + rate * (l - *offset)).clamp(-MAX_OFFSET, MAX_OFFSET);
+            }
+        }
+    }
+
     /// Joint motion for one period: the change of the solution from the target now to the target
-    /// at the period's end (feed-forward), plus a fraction of the way from the current pose to the
-    /// solution now (feedback); within limits and speed limits.
+    /// at the period's end (feed-forward), plus a fraction of the way from the reference to the
+    /// solution shifted by the learnt steady offset, and a part of the `lag` beyond that offset
+    /// (feedback); within limits and speed limits.
     fn step(
         &self,
-        q_now: &[f64],
+        lag: &[f64],
         r_now: &[f64],
         solution_now: &[f64],
         solution_next: &[f64],
         period: f64,
     ) -> Vec<f64> {
-        let n = q_now.len();
+        let n = r_now.len();
         let gain = self.config.gain;
-        let free = |i: usize, v: f64| if self.config.frozen[i] { 0.0 } else { v };
-        // How far the reference is from the solution, and how far the arm (as seen) is behind
-        // the reference: the motors' lag and any steady offset, which the estimate corrects.
-        let to_solution: Vec<f64> = (0..n)
-            .map(|i| free(i, solution_now[i] - r_now[i]))
-            .collect();
-        let mut lag: Vec<f64> = (0..n).map(|i| free(i, r_now[i] - q_now[i])).collect();
-        if self.redundant() {
-            // Only the part of the lag that moves the end effector: along the self-motion the
-            // arm has no task, and feeding back the estimate's noise there (the direction the
-            // images see least well) set the arm swinging.
-            lag = self.task_part(q_now, &lag);
-        }
         let estimate_gain = self.config.estimate_gain;
         let error: Vec<f64> = (0..n)
-            .map(|i| to_solution[i] + estimate_gain * lag[i])
+            .map(|i| match self.config.frozen[i] {
+                true => 0.0,
+                false => {
+                    let offset = self.offset[i];
+                    solution_now[i] + offset - r_now[i] + estimate_gain * (lag[i] - offset)
+                }
+            })
             .collect();
         let mut dq: Vec<f64> = (0..n)
             .map(|i| {
@@ -488,8 +559,9 @@ impl JacobianController {
     }
 
     /// A joint motion that leaves the end effector where it is (to first order) and pulls each
-    /// free joint towards the middle of its range: the null space of the damped Jacobian at `q`.
-    fn null_space_pull(&self, q: &[f64]) -> Vec<f64> {
+    /// free joint towards the middle of its range, and the arm out of the cameras' lines of sight
+    /// to a target at `target`: the null space of the damped Jacobian at `q`.
+    fn null_space_pull(&self, q: &[f64], target: &Point3<f64>) -> Vec<f64> {
         let n = q.len();
         let free: Vec<usize> = (0..n).filter(|&i| !self.config.frozen[i]).collect();
         // Down the gradient of sum(1 / (1 - u^2)), u = (q - mid) / half range: 1 at mid-range,
@@ -514,6 +586,10 @@ impl JacobianController {
             let scale = self.config.null_space_gain / largest.max(1.0);
             pull.iter_mut().for_each(|p| *p *= scale);
         }
+        // Keeping the target in view comes first.
+        if let Some(visible) = self.visibility_pull(q, target) {
+            pull = visible;
+        }
         // What is left of the pull once its part that moves the end effector is taken away.
         let Some(task) = self.task_projection(q, &pull) else {
             return vec![0.0; n];
@@ -524,6 +600,68 @@ impl JacobianController {
                 if v.is_finite() { v } else { 0.0 }
             })
             .collect()
+    }
+
+    /// A joint motion along the self-motion that uncovers the target's outline in the cameras
+    /// (see [`view`]), or `None`. Poses a little and well away along the self-motion, either way,
+    /// are tried (each solved again for the target); if one hides clearly less of the target than
+    /// `q`, the arm moves towards it, by at most `null_space_gain` of a joint's half range per
+    /// period. A look around rather than a gradient: how much a link hides of the outline changes
+    /// in steps as the outline's points pass behind it.
+    fn visibility_pull(&self, q: &[f64], target: &Point3<f64>) -> Option<Vec<f64>> {
+        let n = q.len();
+        let view = self.config.viewpoints.as_ref()?;
+        let cost = |q: &[f64]| self.bodies.occlusion(&self.kinematics, q, target, view);
+        let here = cost(q);
+        if !(here > VISIBILITY_TIE) {
+            return None;
+        }
+        // A unit self-motion: the largest of the coordinate axes' parts outside the task (the
+        // others are mostly what the damping leaves of the task).
+        let along = (0..n)
+            .filter(|&i| !self.config.frozen[i])
+            .filter_map(|i| {
+                let mut e = vec![0.0; n];
+                e[i] = 1.0;
+                let task = self.task_projection(q, &e)?;
+                let v: Vec<f64> = e.iter().zip(&task).map(|(a, b)| a - b).collect();
+                let norm = v.iter().map(|x| x * x).sum::<f64>().sqrt();
+                norm.is_finite().then_some((v, norm))
+            })
+            .max_by(|a, b| a.1.total_cmp(&b.1))
+            .filter(|(_, norm)| *norm > 1e-6)
+            .map(|(v, norm)| v.into_iter().map(|x| x / norm).collect::<Vec<f64>>())?;
+        let local = IkOptions {
+            tolerance: 1e-5,
+            max_iterations: 30,
+            restarts: 0,
+            frozen: (0..n).filter(|&i| self.config.frozen[i]).collect(),
+        };
+        let best = VISIBILITY_PROBES
+            .iter()
+            .flat_map(|&s| [s, -s])
+            .filter_map(|s| {
+                let start: Vec<f64> = q.iter().zip(&along).map(|(q, a)| q + s * a).collect();
+                let solved = self.kinematics.solve_ik(target, &start, &local);
+                solved.converged.then(|| (s, cost(&solved.q)))
+            })
+            .min_by(|a, b| a.1.total_cmp(&b.1))?;
+        if best.1 > here - VISIBILITY_TIE {
+            return None;
+        }
+        // Towards it, at most the null-space step of the joint that moves most for its range.
+        let largest = (0..n)
+            .map(|i| {
+                let (lo, hi) = self.limits[i];
+                along[i].abs() / (0.5 * (hi - lo)).max(1e-6)
+            })
+            .fold(0.0, f64::max);
+        let step = best
+            .0
+            .abs()
+            .min(VISIBILITY_STEP * self.config.null_space_gain / largest.max(1e-9));
+        let pull: Vec<f64> = along.iter().map(|a| a * step * best.0.signum()).collect();
+        pull.iter().all(|p| p.is_finite()).then_some(pull)
     }
 }
 
@@ -648,6 +786,58 @@ mod tests {
         let late = &errors[errors.len() / 2..];
         let worst = late.iter().cloned().fold(0.0, f64::max);
         assert!(worst < 0.01, "worst late error {worst} m");
+    }
+
+    /// Holds a fixed target with all four joints free, from `q0`, for `seconds`, against a perfect
+    /// plant; returns the controller.
+    fn hold_with_all_four(
+        q0: &[f64],
+        goal: Point3<f64>,
+        viewpoints: Option<Viewpoints>,
+        seconds: f64,
+    ) -> JacobianController {
+        let robot = robot();
+        let mut config = ControllerConfig::new(&robot, vec![false; 4]);
+        config.viewpoints = viewpoints;
+        let mut c = JacobianController::new(&robot, config, q0);
+        let period = 1.0 / 30.0;
+        let mut t = 0.0;
+        while t < seconds {
+            t += period;
+            let seen = t - 2.0 * period;
+            let q = c.reference(seen);
+            c.observe_target(seen, goal);
+            c.plan(t, period, seen, &q);
+        }
+        c
+    }
+
+    #[test]
+    fn all_four_joints_keep_the_arm_out_of_the_cameras_view_of_the_target() {
+        // A pose (seen in ik-follow-all4) where link1 hides much of the target from camera2:
+        // without the cameras' places the pull towards mid-range takes the arm to where camera2
+        // sees under an eighth of the target's outline; with them the arm keeps at least the view
+        // it has, the end effector staying on the target.
+        let robot = robot();
+        let k = Kinematics::new(&robot);
+        let goal = Point3::new(0.93, 4.4, 5.98);
+        let q0 = k
+            .solve_ik(&goal, &[-1.03, -0.29, -0.92, -1.32], &IkOptions::default())
+            .q;
+        let view = Viewpoints {
+            cameras: vec![Point3::new(18.0, 0.0, 6.0), Point3::new(0.0, -18.0, 6.0)],
+            target_radius: 0.25,
+        };
+        let bodies = ArmBodies::new(&robot, &k);
+        let seen = |q: &[f64]| bodies.outline_in_view(&k, q, &goal, &view);
+        let with = hold_with_all_four(&q0, goal, Some(view.clone()), 5.0);
+        let without = hold_with_all_four(&q0, goal, None, 5.0);
+        let (q_with, q_without) = (with.reference(5.0), without.reference(5.0));
+        let least = |q: &[f64]| seen(q).into_iter().fold(f64::INFINITY, f64::min);
+        assert!(least(&q0) < 0.2, "{:?}", seen(&q0));
+        assert!((k.end_effector(&q_with) - goal).norm() < 1e-3);
+        assert!(least(&q_with) >= least(&q0), "{:?}", seen(&q_with));
+        assert!(least(&q_without) < 0.125, "{:?}", seen(&q_without));
     }
 
     #[test]

@@ -5,10 +5,11 @@
 use bevy::prelude::*;
 
 use super::arm::{JointCommand, RobotJoint};
+use super::capture::CameraRig;
 use super::perception::LatestEstimate;
 use super::{ActiveScenario, RobotModel, SimClock};
 use crate::PipelineStage;
-use crate::control::{ControlStep, ControllerConfig, JacobianController};
+use crate::control::{ControlStep, ControllerConfig, JacobianController, Viewpoints};
 
 /// The controller of a controlled scenario, and what it last did.
 #[derive(Resource, Debug)]
@@ -41,17 +42,22 @@ fn setup_control(
     model: Res<RobotModel>,
     scenario: Res<ActiveScenario>,
     clock: Res<SimClock>,
+    rig: Option<Res<CameraRig>>,
 ) {
     if !scenario.scenario.is_controlled() {
         return;
     }
     let robot = &model.description;
+    let mut config = ControllerConfig::new(robot, scenario.scenario.joints.frozen(robot));
+    // The cameras' places are part of their calibration, which vision uses too.
+    config.viewpoints = rig
+        .zip(scenario.scenario.target.as_ref())
+        .map(|(rig, target)| Viewpoints {
+            cameras: rig.calibrations.iter().map(|c| c.position).collect(),
+            target_radius: target.radius,
+        });
     commands.insert_resource(Control {
-        controller: JacobianController::new(
-            robot,
-            ControllerConfig::new(robot, scenario.scenario.joints.frozen(robot)),
-            &vec![0.0; robot.joints.len()],
-        ),
+        controller: JacobianController::new(robot, config, &vec![0.0; robot.joints.len()]),
         used: None,
         seen_target: None,
         last: None,
