@@ -519,24 +519,55 @@ impl Kinematics {
             if residual <= options.tolerance {
                 return (residual, iteration);
             }
-            // A = J J^T + mu I over the free joints.
-            let mut a = Matrix3::zeros();
-            for (c, &f) in columns.iter().zip(free) {
-                if f {
-                    a += c * c.transpose();
+            // The step dq = J^T (J J^T + mu I)^-1 e over the moving joints: the free ones, less
+            // any that sits at a limit the step pushes it past (the step is solved again without
+            // it, so that the others make up for it; clamping it instead wastes the step, and
+            // along a limit the solver crept for a hundred iterations).
+            let mut moving: u64 = free
+                .iter()
+                .enumerate()
+                .filter(|(_, f)| **f)
+                .fold(0, |m, (i, _)| m | (1 << i));
+            let mut y = Vector3::zeros();
+            let mut solved = false;
+            for _ in 0..=n {
+                let mut a = Matrix3::zeros();
+                for (i, c) in columns.iter().enumerate() {
+                    if moving & (1 << i) != 0 {
+                        a += c * c.transpose();
+                    }
+                }
+                if mu.is_nan() {
+                    mu = (INITIAL_DAMPING * a.diagonal().max()).max(1e-12);
+                }
+                a += Matrix3::identity() * mu;
+                let Some(solution) = solve_spd3(&a, &error) else {
+                    solved = false;
+                    break;
+                };
+                y = solution;
+                solved = true;
+                let pinned = (0..n).filter(|&i| moving & (1 << i) != 0).find(|&i| {
+                    let dq = columns[i].dot(&y);
+                    let (lo, hi) = self.joints[i].limits;
+                    (q[i] <= lo && dq < 0.0) || (q[i] >= hi && dq > 0.0)
+                });
+                match pinned {
+                    Some(i) => moving &= !(1 << i),
+                    None => break,
                 }
             }
-            if mu.is_nan() {
-                mu = (INITIAL_DAMPING * a.diagonal().max()).max(1e-12);
-            }
-            a += Matrix3::identity() * mu;
-            let Some(y) = solve_spd3(&a, &error) else {
+            if !solved {
                 mu *= 10.0;
                 continue;
-            };
+            }
             let mut step_norm = 0.0;
             for i in 0..n {
-                let dq = if free[i] { columns[i].dot(&y) } else { 0.0 };
+                let dq = if moving & (1 << i) != 0 {
+                    columns[i].dot(&y)
+                } else {
+                    0.0
+                };
                 trial[i] = clamp_finite(q[i] + dq, self.joints[i].limits);
                 step_norm += (trial[i] - q[i]).powi(2);
             }
@@ -757,6 +788,31 @@ mod tests {
                     .collect()
             })
             .collect()
+    }
+
+    #[test]
+    fn cold_solves_take_few_iterations_even_along_a_limit() {
+        // The benchmark's 1000 random reachable targets from the home pose, to the 1e-6 m.
+        // With a joint pinned at a limit dropped from the step (not clamped), no solve creeps
+        // along the limit: without that rule 35 solves took 33 to 327 iterations and the mean was
+        // 9.6.
+        let k = model();
+        let options = IkOptions {
+            tolerance: 1e-6,
+            ..IkOptions::default()
+        };
+        let used: Vec<usize> = random_angles(1000, 12345)
+            .iter()
+            .map(|q| {
+                let s = k.solve_ik(&k.end_effector(q), &[0.0; 4], &options);
+                assert!(s.converged, "{q:?}");
+                s.iterations
+            })
+            .collect();
+        let mean = used.iter().sum::<usize>() as f64 / used.len() as f64;
+        let most = *used.iter().max().unwrap();
+        assert!(mean < 7.5, "mean iterations {mean}");
+        assert!(most <= 30, "most iterations {most}");
     }
 
     #[test]
