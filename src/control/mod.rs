@@ -455,7 +455,7 @@ impl JacobianController {
     /// constant [`ControllerConfig::offset_time_s`]), within [`MAX_OFFSET`].
     fn learn_offset(&mut self, lag: &[f64], period: f64) {
         let tau = self.config.offset_time_s;
-        if !(tau > 0.0) {
+        if tau.is_nan() || tau <= 0.0 {
             return;
         }
         let rate = 1.0 - (-period.max(0.0) / tau).exp();
@@ -613,7 +613,7 @@ impl JacobianController {
         let view = self.config.viewpoints.as_ref()?;
         let cost = |q: &[f64]| self.bodies.occlusion(&self.kinematics, q, target, view);
         let here = cost(q);
-        if !(here > VISIBILITY_TIE) {
+        if here.is_nan() || here <= VISIBILITY_TIE {
             return None;
         }
         // A unit self-motion: the largest of the coordinate axes' parts outside the task (the
