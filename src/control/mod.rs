@@ -801,9 +801,8 @@ mod tests {
         config.viewpoints = viewpoints;
         let mut c = JacobianController::new(&robot, config, q0);
         let period = 1.0 / 30.0;
-        let mut t = 0.0;
-        while t < seconds {
-            t += period;
+        for i in 1..=(seconds / period).round() as usize {
+            let t = i as f64 * period;
             let seen = t - 2.0 * period;
             let q = c.reference(seen);
             c.observe_target(seen, goal);
@@ -848,17 +847,7 @@ mod tests {
         let k = Kinematics::new(&robot);
         let q0 = [2.8, 1.3, -1.3, 0.5];
         let goal = k.end_effector(&q0);
-        let mut c =
-            JacobianController::new(&robot, ControllerConfig::new(&robot, vec![false; 4]), &q0);
-        let period = 1.0 / 30.0;
-        for i in 1..=600 {
-            let t = i as f64 * period;
-            let seen = t - 2.0 * period;
-            let q = c.reference(seen);
-            c.observe_target(seen, goal);
-            c.plan(t, period, seen, &q);
-        }
-        let q = c.reference(20.0);
+        let q = hold_with_all_four(&q0, goal, None, 20.0).reference(20.0);
         let error = (k.end_effector(&q) - goal).norm();
         assert!(error < 1e-3, "end effector {error} m off the target");
         // The joint-limit index the pull descends: 1 per joint at mid-range, growing without bound

@@ -242,7 +242,9 @@ mod tests {
         let home = [0.0; 4];
         let behind = Point3::new(-3.0, 0.0, 7.0);
         let beside = Point3::new(-3.0, 3.0, 7.0);
-        eprintln!("behind {}", bodies.occlusion(&k, &home, &behind, &view));
+        let seen = |target: &Point3<f64>| bodies.outline_in_view(&k, &home, target, &view)[0];
+        assert!(seen(&behind) < 0.15, "{}", seen(&behind));
+        assert!(seen(&beside) > 0.95, "{}", seen(&beside));
         assert!(bodies.occlusion(&k, &home, &behind, &view) > 0.5);
         assert_eq!(bodies.occlusion(&k, &home, &beside, &view), 0.0);
     }
