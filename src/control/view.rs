@@ -194,38 +194,31 @@ mod tests {
     #[test]
     fn segment_distance_matches_simple_cases() {
         let p = |x: f64, y: f64, z: f64| Point3::new(x, y, z);
-        // Crossing at right angles, 1 apart.
-        let d = segment_distance(
-            &p(-1., 0., 0.),
-            &p(1., 0., 0.),
-            &p(0., -1., 1.),
-            &p(0., 1., 1.),
-        );
-        assert!((d - 1.0).abs() < 1e-12);
-        // Parallel, overlapping, 2 apart.
-        let d = segment_distance(
-            &p(0., 0., 0.),
-            &p(2., 0., 0.),
-            &p(1., 2., 0.),
-            &p(3., 2., 0.),
-        );
-        assert!((d - 2.0).abs() < 1e-12);
-        // A point beyond a segment's end.
-        let d = segment_distance(
-            &p(0., 0., 0.),
-            &p(1., 0., 0.),
-            &p(4., 4., 0.),
-            &p(4., 4., 0.),
-        );
-        assert!((d - 5.0).abs() < 1e-12);
-        // Two points.
-        let d = segment_distance(
-            &p(1., 1., 1.),
-            &p(1., 1., 1.),
-            &p(1., 1., 3.),
-            &p(1., 1., 3.),
-        );
-        assert!((d - 2.0).abs() < 1e-12);
+        for (what, [p1, q1, p2, q2], expected) in [
+            (
+                "crossing at right angles",
+                [p(-1., 0., 0.), p(1., 0., 0.), p(0., -1., 1.), p(0., 1., 1.)],
+                1.0,
+            ),
+            (
+                "parallel, overlapping",
+                [p(0., 0., 0.), p(2., 0., 0.), p(1., 2., 0.), p(3., 2., 0.)],
+                2.0,
+            ),
+            (
+                "a point beyond a segment's end",
+                [p(0., 0., 0.), p(1., 0., 0.), p(4., 4., 0.), p(4., 4., 0.)],
+                5.0,
+            ),
+            (
+                "two points",
+                [p(1., 1., 1.), p(1., 1., 1.), p(1., 1., 3.), p(1., 1., 3.)],
+                2.0,
+            ),
+        ] {
+            let d = segment_distance(&p1, &q1, &p2, &q2);
+            assert!((d - expected).abs() < 1e-12, "{what}: {d}");
+        }
     }
 
     #[test]
