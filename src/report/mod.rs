@@ -363,7 +363,8 @@ pub fn tracking(
         before_previous = previous.map(|(p, _)| p);
         previous = Some((row, reach));
     }
-    let rms = |v: &[f64]| (v.iter().map(|e| e * e).sum::<f64>() / v.len().max(1) as f64).sqrt();
+    // A fold from +0: `Sum` for f64 starts from -0, which an empty list printed as "-0.0".
+    let rms = |v: &[f64]| (v.iter().fold(0.0, |a, e| a + e * e) / v.len().max(1) as f64).sqrt();
     let max = |v: &[f64]| v.iter().fold(0.0f64, |m, e| m.max(*e));
     Some(Tracking {
         settle_s,
@@ -560,7 +561,8 @@ pub fn mean_residual_px(rows: &[RecordRow]) -> f64 {
         .iter()
         .filter_map(|r| r.estimate.as_ref().map(|e| e.residual_px))
         .collect();
-    fits.iter().sum::<f64>() / fits.len().max(1) as f64
+    // From +0 (see `tracking`), so that no estimates give 0, not -0.
+    fits.iter().fold(0.0, |a, f| a + f) / fits.len().max(1) as f64
 }
 
 /// Detection failures per camera and marker.
@@ -917,4 +919,15 @@ pub fn write_summary_markdown(path: &Path, summary: &Summary) -> Result<(), Repo
         file: path.to_path_buf(),
         source,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn no_rows_give_a_plus_zero_mean_not_minus_zero() {
+        // `Sum` for f64 starts from -0.0, which the summary printed as "-0.0".
+        assert_eq!(mean_residual_px(&[]).to_bits(), 0.0f64.to_bits());
+    }
 }
