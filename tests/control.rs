@@ -35,8 +35,16 @@ fn circling(distractor: bool) -> Scenario {
     .expect("a valid scenario")
 }
 
+/// One rendering app at a time in this test process: with the two tests' apps rendering at once
+/// (the test harness runs them on two threads), the first test's arm never left its start pose in
+/// 2 of 15 runs (the same record each time); alone, or one after the other, in none of 22. Bevy's task pools are
+/// shared by every app in a process; the app itself is meant to be one per process.
+static RENDERING: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
 /// Runs a follow scenario for `seconds`; returns the record.
 fn follow(scenario: Scenario, seconds: f64) -> RunRecord {
+    // A test that failed while holding the lock has poisoned it; the others can still run.
+    let _one_at_a_time = RENDERING.lock().unwrap_or_else(|e| e.into_inner());
     let robot = RobotDescription::default_robot();
     let steps = scenario.steps_for(seconds);
     let mut app = rendering_app(robot, scenario);
