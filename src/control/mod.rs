@@ -346,16 +346,10 @@ impl JacobianController {
     /// Joint angles that put the end effector on `goal`, nearest `q` on its branch; when that
     /// branch is stuck against a limit, a clearly closer pose on another branch.
     fn solve(&self, goal: &Point3<f64>, q: &[f64]) -> Vec<f64> {
-        let frozen: Vec<usize> = (0..q.len()).filter(|&i| self.config.frozen[i]).collect();
-        // Damped least squares iterated from the current pose (Levenberg-Marquardt, each step
-        // clamped into the limits): the nearest solution on the arm's current branch, or the
-        // closest pose it can reach from there.
-        let local = IkOptions {
-            tolerance: 1e-5,
-            max_iterations: 30,
-            restarts: 0,
-            frozen,
-        };
+        // Damped least squares iterated from the current pose (Levenberg-Marquardt within the
+        // limits): the nearest solution on the arm's current branch, or the closest pose it can
+        // reach from there.
+        let local = self.local_ik();
         let best = self.kinematics.solve_ik(goal, q, &local);
         if best.converged {
             return best.q;
@@ -420,6 +414,25 @@ impl JacobianController {
         }
     }
 
+    /// The IK settings of the controller's solves: from the given pose, no restarts, the frozen
+    /// joints held.
+    fn local_ik(&self) -> IkOptions {
+        IkOptions {
+            tolerance: 1e-5,
+            max_iterations: 30,
+            restarts: 0,
+            frozen: (0..self.limits.len())
+                .filter(|&i| self.config.frozen[i])
+                .collect(),
+        }
+    }
+
+    /// Half the range of joint `i` (rad), at least 1e-6.
+    fn half_range(&self, i: usize) -> f64 {
+        let (lo, hi) = self.limits[i];
+        (0.5 * (hi - lo)).max(1e-6)
+    }
+
     /// How near the free joints are to their limits: the sum of ((q - mid) / half range)^2,
     /// 0 with every joint mid-range, 1 per joint at a limit.
     fn limit_index(&self, q: &[f64]) -> f64 {
@@ -427,8 +440,7 @@ impl JacobianController {
             .filter(|&i| !self.config.frozen[i])
             .map(|i| {
                 let (lo, hi) = self.limits[i];
-                let half = (0.5 * (hi - lo)).max(1e-6);
-                ((q[i] - 0.5 * (lo + hi)) / half).powi(2)
+                ((q[i] - 0.5 * (lo + hi)) / self.half_range(i)).powi(2)
             })
             .sum()
     }
@@ -563,33 +575,10 @@ impl JacobianController {
     /// to a target at `target`: the null space of the damped Jacobian at `q`.
     fn null_space_pull(&self, q: &[f64], target: &Point3<f64>) -> Vec<f64> {
         let n = q.len();
-        let free: Vec<usize> = (0..n).filter(|&i| !self.config.frozen[i]).collect();
-        // Down the gradient of sum(1 / (1 - u^2)), u = (q - mid) / half range: 1 at mid-range,
-        // without bound at a limit, so the joints nearest their limits pull hardest. The whole pull
-        // is scaled so that no joint moves by more than `null_space_gain` of its half range.
-        let mut pull = vec![0.0; n];
-        for &i in &free {
-            let (lo, hi) = self.limits[i];
-            let half = (0.5 * (hi - lo)).max(1e-6);
-            let u = ((q[i] - 0.5 * (lo + hi)) / half).clamp(-0.999, 0.999);
-            // The gradient itself (d/dq, not d/du): projected, it is then a descent direction.
-            pull[i] = -2.0 * u / (1.0 - u * u).powi(2) / half;
-        }
-        let largest = free
-            .iter()
-            .map(|&i| {
-                let (lo, hi) = self.limits[i];
-                pull[i].abs() / (0.5 * (hi - lo)).max(1e-6)
-            })
-            .fold(0.0, f64::max);
-        if largest > 0.0 {
-            let scale = self.config.null_space_gain / largest.max(1.0);
-            pull.iter_mut().for_each(|p| *p *= scale);
-        }
-        // Keeping the target in view comes first.
-        if let Some(visible) = self.visibility_pull(q, target) {
-            pull = visible;
-        }
+        // Keeping the target in view comes first; else away from the limits.
+        let pull = self
+            .visibility_pull(q, target)
+            .unwrap_or_else(|| self.limit_pull(q));
         // What is left of the pull once its part that moves the end effector is taken away.
         let Some(task) = self.task_projection(q, &pull) else {
             return vec![0.0; n];
@@ -600,6 +589,31 @@ impl JacobianController {
                 if v.is_finite() { v } else { 0.0 }
             })
             .collect()
+    }
+
+    /// Down the gradient of sum(1 / (1 - u^2)), u = (q - mid) / half range: 1 at mid-range,
+    /// without bound at a limit, so the joints nearest their limits pull hardest. The whole pull
+    /// is scaled so that no joint moves by more than `null_space_gain` of its half range. Not yet
+    /// projected into the null space.
+    fn limit_pull(&self, q: &[f64]) -> Vec<f64> {
+        let free: Vec<usize> = (0..q.len()).filter(|&i| !self.config.frozen[i]).collect();
+        let mut pull = vec![0.0; q.len()];
+        for &i in &free {
+            let (lo, hi) = self.limits[i];
+            let half = self.half_range(i);
+            let u = ((q[i] - 0.5 * (lo + hi)) / half).clamp(-0.999, 0.999);
+            // The gradient itself (d/dq, not d/du): projected, it is then a descent direction.
+            pull[i] = -2.0 * u / (1.0 - u * u).powi(2) / half;
+        }
+        let largest = free
+            .iter()
+            .map(|&i| pull[i].abs() / self.half_range(i))
+            .fold(0.0, f64::max);
+        if largest > 0.0 {
+            let scale = self.config.null_space_gain / largest.max(1.0);
+            pull.iter_mut().for_each(|p| *p *= scale);
+        }
+        pull
     }
 
     /// A joint motion along the self-motion that uncovers the target's outline in the cameras
@@ -631,12 +645,7 @@ impl JacobianController {
             .max_by(|a, b| a.1.total_cmp(&b.1))
             .filter(|(_, norm)| *norm > 1e-6)
             .map(|(v, norm)| v.into_iter().map(|x| x / norm).collect::<Vec<f64>>())?;
-        let local = IkOptions {
-            tolerance: 1e-5,
-            max_iterations: 30,
-            restarts: 0,
-            frozen: (0..n).filter(|&i| self.config.frozen[i]).collect(),
-        };
+        let local = self.local_ik();
         let best = VISIBILITY_PROBES
             .iter()
             .flat_map(|&s| [s, -s])
@@ -651,10 +660,7 @@ impl JacobianController {
         }
         // Towards it, at most the null-space step of the joint that moves most for its range.
         let largest = (0..n)
-            .map(|i| {
-                let (lo, hi) = self.limits[i];
-                along[i].abs() / (0.5 * (hi - lo)).max(1e-6)
-            })
+            .map(|i| along[i].abs() / self.half_range(i))
             .fold(0.0, f64::max);
         let step = best
             .0
