@@ -5,11 +5,13 @@
 //!
 //! The fit minimises, over the estimated joints, the distance in each image between each marker's
 //! blob centroid and the exact perspective image centre of that marker's sphere (so the sphere's
-//! radius and its offset from the joint are modelled, and the arm's perspective too), starting from
-//! the previous estimate. Every marker seen in either camera contributes, so a marker hidden in one
-//! camera still counts through the other. A weak pull towards the previous estimate keeps joints
-//! that the images cannot see (joint1 with the arm straight up) where they were, and starting from
-//! the previous estimate keeps the solution on the same branch, so there are no +-pi flips.
+//! radius and its offset from the joint are modelled, and the arm's perspective too), or, for a
+//! marker something hides part of, the distance of each of its free-rim pixels' rays from the
+//! sphere. It starts from a prediction: the previous estimate, moved on at the rate of the last
+//! two where both measured the joint well. Every marker seen in either camera contributes, so a
+//! marker hidden in one camera still counts through the other. A pull towards the prediction keeps
+//! joints that the images cannot see (joint1 with the arm straight up) where they were going, and
+//! starting from it keeps the solution on the same branch, so there are no +-pi flips.
 
 pub mod target;
 
@@ -17,7 +19,7 @@ use nalgebra::{DMatrix, DVector, Point3, Vector2, Vector3};
 
 use crate::robot::{Kinematics, RobotDescription};
 use crate::vision::sphere::{
-    NEAR_MARGIN_PX, RIM_WEIGHT, SphereView, locate_sphere, rim_near, rim_residual,
+    NEAR_MARGIN_PX, RIM_WEIGHT, SphereView, locate_sphere, rim_image_centre, rim_near, rim_residual,
 };
 use crate::vision::{Blob, CameraCalibration, Region, SphereImage};
 
@@ -117,8 +119,17 @@ pub fn end_effector_from_images(
     Some(seen + offset)
 }
 
+/// A joint's change between two estimates counts as its rate, for the next frame's prediction,
+/// only where both estimated it to this (rad): in 98 % of vision2's frames joint4 is.
+pub const RATE_SIGMA: f64 = 0.06;
+
 /// Fewest free-rim pixels a partly hidden marker is fitted by (else its centroid counts).
 pub const MIN_RIM_PIXELS: usize = 6;
+
+/// How far (px) a marker's centroid may lie from the image centre its free rim fits (see
+/// [`rim_image_centre`]) and still count as seen whole; farther, something hides part of it and
+/// it is fitted by its rim. A whole sphere's centroid and rim agree to about a tenth of a pixel.
+pub const CENTROID_OFF_RIM_PX: f64 = 0.25;
 
 /// One piece of image evidence for the fit.
 #[derive(Clone, Debug, PartialEq)]
@@ -163,7 +174,8 @@ pub struct EstimatorConfig {
     pub estimated: Vec<bool>,
     /// Values of the joints that are not estimated (rad), and the start of the others.
     pub held: Vec<f64>,
-    /// Weight of the pull towards the previous estimate, in px^2 per rad^2.
+    /// Weight of the pull towards the prediction (see [`JointEstimator::estimate`]), in px^2 per
+    /// rad^2.
     pub prior_weight: f64,
 }
 
@@ -176,8 +188,11 @@ pub struct JointEstimator {
     cameras: Vec<CameraCalibration>,
     config: EstimatorConfig,
     previous: Vec<f64>,
-    /// The estimate before `previous`, for a constant-rate prediction.
-    before: Option<Vec<f64>>,
+    /// The uncertainty of each joint of `previous` (rad), where it was estimated.
+    previous_sigma: Vec<Option<f64>>,
+    /// Per joint, its change per frame between the last two estimates that both measured it to
+    /// [`RATE_SIGMA`], for a constant-rate prediction; 0 until there are such.
+    rate: Vec<f64>,
 }
 
 impl JointEstimator {
@@ -193,7 +208,8 @@ impl JointEstimator {
             radii: robot.markers.iter().map(|m| m.radius).collect(),
             limits: kinematics.limits(),
             previous: config.held.clone(),
-            before: None,
+            previous_sigma: vec![None; config.held.len()],
+            rate: vec![0.0; config.held.len()],
             kinematics,
             cameras,
             config,
@@ -233,16 +249,13 @@ impl JointEstimator {
         // The start and the prior: the last two estimates extrapolated at a constant rate (the
         // frames come at a fixed rate), which carries a joint through moments the images cannot
         // see it, rather than freezing it there.
-        let start: Vec<f64> = match &self.before {
-            Some(before) => self
-                .previous
-                .iter()
-                .zip(before)
-                .zip(&self.limits)
-                .map(|((p, b), &(lo, hi))| (2.0 * p - b).clamp(lo, hi))
-                .collect(),
-            None => self.previous.clone(),
-        };
+        let start: Vec<f64> = self
+            .previous
+            .iter()
+            .zip(&self.rate)
+            .zip(&self.limits)
+            .map(|((p, r), &(lo, hi))| (p + r).clamp(lo, hi))
+            .collect();
         let predicted = self.predict(&start);
         // Detections, judged against the areas predicted at that start.
         let detections: Vec<Vec<MarkerDetection>> = blobs
@@ -274,68 +287,87 @@ impl JointEstimator {
         for (c, camera) in detections.iter().enumerate() {
             for (m, d) in camera.iter().enumerate() {
                 let Some(centroid) = d.centroid else { continue };
-                match d.visibility {
-                    Visibility::Hidden => {}
-                    Visibility::Whole => observations.push(Observation::Centroid {
+                if d.visibility == Visibility::Hidden {
+                    continue;
+                }
+                let rim = predicted[c][m]
+                    .and_then(|image| {
+                        let radius = image.radius();
+                        let camera = self.cameras[c].position;
+                        let depth = |k: usize| (centres[k] - camera).norm();
+                        // Only markers (the target's depth is not known here).
+                        let behind = |k: usize| k < centres.len() && depth(k) > depth(m);
+                        Some(rim_near(
+                            regions.get(c)?.get(m)?,
+                            image.centre,
+                            radius,
+                            NEAR_MARGIN_PX,
+                            behind,
+                        ))
+                    })
+                    .filter(|rim| rim.len() >= MIN_RIM_PIXELS);
+                // Seen whole, unless its rim says otherwise: a link in front can hide a twentieth
+                // of a marker, too little to tell by its area, and move its centroid a third of a
+                // pixel, which pulled joint4 0.056 rad in vision2 where the images measured little
+                // else of it. The rim's own centre is where the whole sphere's image lies.
+                let whole = d.visibility == Visibility::Whole
+                    && !rim.as_ref().is_some_and(|rim| {
+                        rim_image_centre(&self.cameras[c], rim, self.radii[m], centres[m])
+                            .is_some_and(|centre| (centre - centroid).norm() > CENTROID_OFF_RIM_PX)
+                    });
+                if whole {
+                    observations.push(Observation::Centroid {
                         camera: c,
                         marker: m,
                         centroid,
                         weight: 1.0,
-                    }),
-                    Visibility::Partial => {
-                        let rim = predicted[c][m]
-                            .and_then(|image| {
-                                let radius = image.radius();
-                                let camera = self.cameras[c].position;
-                                let depth = |k: usize| (centres[k] - camera).norm();
-                                // Only markers (the target's depth is not known here).
-                                let behind = |k: usize| k < centres.len() && depth(k) > depth(m);
-                                Some(rim_near(
-                                    regions.get(c)?.get(m)?,
-                                    image.centre,
-                                    radius,
-                                    NEAR_MARGIN_PX,
-                                    behind,
-                                ))
-                            })
-                            .filter(|rim| rim.len() >= MIN_RIM_PIXELS);
-                        if let Some(rim) = &rim {
-                            rims[c][m] = Some(rim.clone());
-                        }
-                        // With too little rim, the centroid of what shows: only if most of the
-                        // sphere shows. The centroid of a sliver lies up to a radius off the
-                        // centre's image, and pulled the fit further than it helped.
-                        let shown =
-                            predicted[c][m].map_or(0.0, |p| d.area as f64 / p.area.max(1.0));
-                        if rim.is_none() && shown < PARTIAL_CENTROID_MIN {
-                            continue;
-                        }
-                        observations.push(match rim {
-                            Some(rim) => Observation::Rim {
-                                camera: c,
-                                marker: m,
-                                rays: rim
-                                    .iter()
-                                    .map(|p| {
-                                        let (o, d) = self.cameras[c].back_project(p);
-                                        (o, d.into_inner())
-                                    })
-                                    .collect(),
-                            },
-                            None => Observation::Centroid {
-                                camera: c,
-                                marker: m,
-                                centroid,
-                                weight: PARTIAL_WEIGHT,
-                            },
-                        });
-                    }
+                    });
+                    continue;
                 }
+                if let Some(rim) = &rim {
+                    rims[c][m] = Some(rim.clone());
+                }
+                // With too little rim, the centroid of what shows: only if most of the sphere
+                // shows. The centroid of a sliver lies up to a radius off the centre's image, and
+                // pulled the fit further than it helped.
+                let shown = predicted[c][m].map_or(0.0, |p| d.area as f64 / p.area.max(1.0));
+                if rim.is_none() && shown < PARTIAL_CENTROID_MIN {
+                    continue;
+                }
+                observations.push(match rim {
+                    Some(rim) => Observation::Rim {
+                        camera: c,
+                        marker: m,
+                        rays: rim
+                            .iter()
+                            .map(|p| {
+                                let (o, d) = self.cameras[c].back_project(p);
+                                (o, d.into_inner())
+                            })
+                            .collect(),
+                    },
+                    None => Observation::Centroid {
+                        camera: c,
+                        marker: m,
+                        centroid,
+                        weight: PARTIAL_WEIGHT,
+                    },
+                });
             }
         }
 
         let (q, sigma, residual_px) = self.fit(&observations, &start);
-        self.before = Some(std::mem::replace(&mut self.previous, q.clone()));
+        // The rate of a joint from this estimate and the one before, where both measured it well:
+        // one the images hardly see (joint1 with the arm straight up, a joint whose markers are
+        // hidden) would carry its error on as a rate, doubling it in the next frame.
+        let measured = |s: Option<f64>| s.is_some_and(|s| s <= RATE_SIGMA);
+        for i in 0..q.len() {
+            if measured(sigma[i]) && measured(self.previous_sigma[i]) {
+                self.rate[i] = q[i] - self.previous[i];
+            }
+        }
+        self.previous = q.clone();
+        self.previous_sigma = sigma.clone();
         let triangulated = self.triangulate(&detections, &rims, &q);
         JointEstimate {
             q,
@@ -476,7 +508,7 @@ impl JointEstimator {
     }
 
     /// Each marker located in 3D from both images alone (see [`locate_sphere`]): by its centroid
-    /// where a camera saw it whole, by its free rim where it was partly hidden. The fitted pose
+    /// where a camera saw it whole, by its free rim where it was fitted by its rim. The fitted pose
     /// only gives the search its start.
     fn triangulate(
         &self,
@@ -490,10 +522,10 @@ impl JointEstimator {
                 let views: Vec<Option<SphereView>> = detections
                     .iter()
                     .zip(rims)
-                    .map(|(det, rim)| match det[m].visibility {
-                        Visibility::Whole => det[m].centroid.map(SphereView::Centre),
-                        Visibility::Partial => rim[m].clone().map(SphereView::Rim),
-                        Visibility::Hidden => None,
+                    .map(|(det, rim)| match (&rim[m], det[m].visibility) {
+                        (Some(rim), _) => Some(SphereView::Rim(rim.clone())),
+                        (None, Visibility::Whole) => det[m].centroid.map(SphereView::Centre),
+                        (None, _) => None,
                     })
                     .collect();
                 locate_sphere(&self.cameras, &views, self.radii[m], centres[m]).map(|(p, _)| p)
@@ -506,6 +538,7 @@ impl JointEstimator {
 mod tests {
     use super::*;
     use crate::test_rng::Xorshift;
+    use crate::vision::sphere::outline;
 
     fn estimator(
         estimated: [bool; 4],
@@ -602,12 +635,7 @@ mod tests {
                 regions[0][red] = vec![Region {
                     blob: blobs[0][red],
                     max_radius: r_px,
-                    rim: crate::vision::sphere::outline(
-                        &cameras[0],
-                        &centres[red],
-                        radii[red],
-                        (1.7, 4.6),
-                    ),
+                    rim: outline(&cameras[0], &centres[red], radii[red], (1.7, 4.6)),
                     against: Vec::new(),
                 }];
             }
@@ -646,6 +674,82 @@ mod tests {
             by_centroid > 2.0 * by_rim,
             "by centroid {by_centroid} vs rim {by_rim}"
         );
+    }
+
+    #[test]
+    fn a_marker_a_twentieth_hidden_counts_by_its_rim() {
+        // As in vision2 at 88.9 s: camera1 sees neither blue nor red, and in camera2 a link in
+        // front hides a twentieth of blue, too little to tell by its area (it counts as whole),
+        // but its centroid lies a twentieth of a radius off its centre's image. Its rim (the
+        // outline but the hidden part) puts the centre back, and the fit by it stays on the truth.
+        let q = [0.3, 0.0, -0.6, 0.8];
+        let (blue, red) = (2, 3);
+        let run = |rim_arc: Option<(f64, f64)>, hidden: bool| {
+            let (mut est, k, cameras, radii) = estimator([true, false, true, true]);
+            est.previous = q.to_vec();
+            let mut blobs = ideal_blobs(&k, &cameras, &radii, &q);
+            for m in [blue, red] {
+                blobs[0][m] = Blob::default();
+            }
+            let centre = k.marker_centres(&q)[blue];
+            let image = cameras[1].project_sphere(&centre, radii[blue]).unwrap();
+            let mut regions = vec![vec![Vec::new(); 4]; 2];
+            if hidden {
+                // A segment of a twentieth of the disc (half-angle 0.635 rad) towards the
+                // outline's point at angle 0, whose own centroid lies 0.885 radii out.
+                let side = outline(&cameras[1], &centre, radii[blue], (0.0, 0.0))[0];
+                let towards = (side - image.centre).normalize();
+                blobs[1][blue].area = (image.area * 0.95) as u64;
+                blobs[1][blue].centroid =
+                    image.centre - towards * (0.05 / 0.95 * 0.885 * image.radius());
+            }
+            if let Some(arc) = rim_arc {
+                regions[1][blue] = vec![Region {
+                    blob: blobs[1][blue],
+                    max_radius: image.radius(),
+                    rim: outline(&cameras[1], &centre, radii[blue], arc),
+                    against: Vec::new(),
+                }];
+            }
+            let e = est.estimate(&blobs, &regions);
+            assert_eq!(e.detections[1][blue].visibility, Visibility::Whole);
+            (e.q[3] - q[3]).abs()
+        };
+        let tau = std::f64::consts::TAU;
+        let by_rim = run(Some((0.635, tau - 0.635)), true);
+        let by_centroid = run(None, true);
+        assert!(by_rim < 2e-3, "by its rim: {by_rim} rad");
+        assert!(
+            by_centroid > 3.0 * by_rim,
+            "by its centroid {by_centroid} vs its rim {by_rim}"
+        );
+        // Seen whole, with a gap in its rim where a link behind it leaves its outline: the
+        // centroid and the rim agree, and it counts by its centroid, as precisely.
+        let whole = run(Some((0.3, tau - 0.3)), false);
+        assert!(whole < 1e-3, "whole: {whole} rad");
+    }
+
+    #[test]
+    fn a_joint_the_images_hardly_see_is_not_carried_on_at_its_error_rate() {
+        // Nearly straight up, joint1 hardly moves any marker's image: a twentieth of a pixel of
+        // bias in one frame moves its estimate, which the next frame (exact blobs) must not take
+        // for a rate and carry on (the old constant-rate start took it twice as far).
+        let q = [0.0, 0.0, 0.01, 0.01];
+        let (mut est, k, cameras, radii) = estimator([true, false, true, true]);
+        est.previous = q.to_vec();
+        let mut blobs = ideal_blobs(&k, &cameras, &radii, &q);
+        blobs[1][2].centroid.x += 0.05;
+        let first = est.estimate(&blobs, &[]);
+        let e1 = first.q[0] - q[0];
+        assert!(
+            first.sigma[0].is_some_and(|s| s > RATE_SIGMA),
+            "joint1 is not measured there: {:?}",
+            first.sigma[0]
+        );
+        assert!(e1.abs() > 0.01, "the bias moves joint1: {e1}");
+        let second = est.estimate(&ideal_blobs(&k, &cameras, &radii, &q), &[]);
+        let e2 = second.q[0] - q[0];
+        assert!(e2.abs() <= e1.abs(), "{e1} then {e2}");
     }
 
     #[test]

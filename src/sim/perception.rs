@@ -14,8 +14,13 @@ use crate::scenario::TARGET_COLOUR;
 use crate::vision::segment::marker_palette;
 use crate::vision::{Blob, PaletteColour, Region, SegmentOptions, Segmenter};
 
-/// Weight of the estimator's pull towards its previous estimate (px^2 per rad^2).
-pub const PRIOR_WEIGHT: f64 = 1.0;
+/// Weight of the estimator's pull towards its prediction from the previous estimates (px^2 per
+/// rad^2, where a whole marker's centre coordinate weighs 1 for its 0.1 px): 0.03 rad off the
+/// prediction costs as much as a tenth of a pixel. Near the singular home pose joint1 hardly moves
+/// the markers' images (the fit's sigma for it 0.5 - 0.85 rad in vision2's first frames), and with
+/// a pull of 1 the rims' few hundredths of a pixel of bias took it 0.068 rad off in the second
+/// frame (0.044 at 10).
+pub const PRIOR_WEIGHT: f64 = 10.0;
 
 /// The segmenter and the estimator of this run.
 #[derive(Resource, Debug)]

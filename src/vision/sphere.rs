@@ -358,6 +358,29 @@ pub fn measure_sphere(
 /// Fewest rim pixels a view needs to count in [`measure_sphere`].
 pub const MIN_VIEW_RIM: usize = 6;
 
+/// Fewest of [`RIM_SECTORS`] sectors a rim must reach into for [`rim_image_centre`]: a shorter
+/// arc leaves the centre it fits too loose to judge a centroid by.
+pub const CENTRE_RIM_SECTORS: usize = RIM_SECTORS / 2;
+
+/// The image centre (px) of the sphere of `radius` (m) that one camera's free rim alone fits, by
+/// Gauss-Newton from `start` (a prediction of its centre), its depth free (the image's size gives
+/// it, loosely; the image centre hardly depends on it): where the sphere's image would be if the
+/// rim is its outline, whatever hides the rest. `None` when the rim reaches into fewer than
+/// [`CENTRE_RIM_SECTORS`] sectors about it or does not fit a sphere of that size.
+pub fn rim_image_centre(
+    camera: &CameraCalibration,
+    rim: &[Vector2<f64>],
+    radius: f64,
+    start: Point3<f64>,
+) -> Option<Vector2<f64>> {
+    let views = [Some(SphereView::Rim(rim.to_vec()))];
+    let seen = seen_views(std::slice::from_ref(camera), &views);
+    let (jtj, _) = normal_equations(&seen, &start, radius)?;
+    let x = fit_views(&seen, radius, start, 1e-9 * jtj.trace())?;
+    check_views(&seen, &x, radius, CENTRE_RIM_SECTORS)?;
+    Some(camera.project_sphere(&x, radius)?.centre)
+}
+
 /// The two SPEC cameras' calibrations at 800 x 800, for tests.
 #[cfg(test)]
 pub(crate) fn spec_cameras() -> Vec<CameraCalibration> {
@@ -430,6 +453,32 @@ mod tests {
             let (found, _) = locate_sphere(&cams, &views, radius, start).expect("found");
             assert!((found - centre).norm() < 1e-3, "{found} vs {centre}");
         }
+    }
+
+    #[test]
+    fn a_rim_alone_gives_its_sphere_image_centre() {
+        let cams = cameras();
+        let centre = Point3::new(1.0, 2.0, 5.5);
+        let truth = cams[0].project_sphere(&centre, 0.25).unwrap().centre;
+        // Predicted 0.4 m off in depth and 5 cm off across: three quarters of the outline still
+        // put the image centre where it is, whatever hides the rest.
+        let start = centre + Vector3::new(0.4, 0.05, -0.05);
+        let arc = outline(
+            &cams[0],
+            &centre,
+            0.25,
+            (0.5, 0.5 + 1.5 * std::f64::consts::PI),
+        );
+        let found = rim_image_centre(&cams[0], &arc, 0.25, start).expect("fitted");
+        assert!((found - truth).norm() < 0.05, "{found} vs {truth}");
+        // A quarter of the outline is too short to judge by.
+        let arc = outline(
+            &cams[0],
+            &centre,
+            0.25,
+            (0.5, 0.5 + 0.5 * std::f64::consts::PI),
+        );
+        assert_eq!(rim_image_centre(&cams[0], &arc, 0.25, start), None);
     }
 
     #[test]
