@@ -9,8 +9,9 @@ use bevy::time::TimeUpdateStrategy;
 use crate::report::{self, ReportError, Summary};
 use crate::robot::{DescriptionError, RobotDescription};
 use crate::scenario::{Scenario, ScenarioError};
-use bevy::render::RenderPlugin;
 use bevy::render::pipelined_rendering::PipelinedRenderingPlugin;
+use bevy::render::render_resource::PipelineCache;
+use bevy::render::{RenderApp, RenderPlugin};
 use bevy::window::ExitCondition;
 use bevy::winit::WinitPlugin;
 
@@ -162,18 +163,43 @@ fn capture_app(robot: RobotDescription, scenario: Scenario) -> App {
 }
 
 /// Advances a headless app by one physics step. With rendering, only the first update (which
-/// spawns the scene) and each step that ends on a capture instant update the render world too:
-/// the others run the main world alone, since no camera renders in them (a full update costs a
-/// render-world pass even with every camera off). Nothing changes an asset in those steps, so the
-/// render world misses no asset event.
+/// spawns the scene), each step that ends on a capture instant, and every step until the render
+/// world has settled (see [`render_settled`]) update the render world too: the others run the
+/// main world alone, since no camera renders in them (a full update costs a render-world pass even
+/// with every camera off). Nothing changes an asset in those steps, so the render world misses no
+/// asset event.
 pub fn step(app: &mut App) {
     let clock = *app.world().resource::<SimClock>();
     let renders = app.world().contains_resource::<CaptureQueue>();
-    if renders && clock.step > 0 && !(clock.step + 1).is_multiple_of(clock.steps_per_capture) {
+    if renders
+        && clock.step > 0
+        && !(clock.step + 1).is_multiple_of(clock.steps_per_capture)
+        && render_settled(app)
+    {
         app.main_mut().update();
     } else {
         app.update();
     }
+}
+
+/// Whether a frame pair has come back and the render world has built every pipeline it was asked
+/// for. Until then every update is a full one: Bevy loads its shader libraries in the background,
+/// and one that finishes loading announces itself by an asset event, which a few main-world-only
+/// updates in a row let expire before the render world reads it; the scene's pipelines then wait
+/// for it for ever and every frame comes back empty (seen once under load: a whole vision2 run
+/// with no marker in any frame, rendered three times as fast).
+pub fn render_settled(app: &App) -> bool {
+    let arrived = app
+        .world()
+        .get_resource::<CaptureQueue>()
+        .is_some_and(|queue| queue.pairs_completed > 0);
+    arrived
+        && app.get_sub_app(RenderApp).is_some_and(|render| {
+            render
+                .world()
+                .get_resource::<PipelineCache>()
+                .is_some_and(|cache| cache.waiting_pipelines().next().is_none())
+        })
 }
 
 /// Renders without advancing sim time until every requested frame has been read back (or
