@@ -120,7 +120,7 @@ pub fn end_effector_from_images(
 }
 
 /// A joint's change between two estimates counts as its rate, for the next frame's prediction,
-/// only where both estimated it to this (rad): in 98 % of vision2's frames joint4 is.
+/// only where both estimated it to this (rad): in 99 % of vision2's frames joints 1 and 4 are.
 pub const RATE_SIGMA: f64 = 0.06;
 
 /// Fewest free-rim pixels a partly hidden marker is fitted by (else its centroid counts).
@@ -128,7 +128,8 @@ pub const MIN_RIM_PIXELS: usize = 6;
 
 /// How far (px) a marker's centroid may lie from the image centre its free rim fits (see
 /// [`rim_image_centre`]) and still count as seen whole; farther, something hides part of it and
-/// it is fitted by its rim. A whole sphere's centroid and rim agree to about a tenth of a pixel.
+/// it is fitted by its rim. On vision2's first frames the centres the free rims fit lay 0.01 -
+/// 0.07 px from the true image centres, the centroids of the markers a link crosses 0.3 - 0.45 px.
 pub const CENTROID_OFF_RIM_PX: f64 = 0.25;
 
 /// One piece of image evidence for the fit.
@@ -246,9 +247,9 @@ impl JointEstimator {
     /// regions with their free rims (may be empty: partly hidden markers then count by their
     /// centroids, down-weighted).
     pub fn estimate(&mut self, blobs: &[Vec<Blob>], regions: &[Vec<Vec<Region>>]) -> JointEstimate {
-        // The start and the prior: the last two estimates extrapolated at a constant rate (the
-        // frames come at a fixed rate), which carries a joint through moments the images cannot
-        // see it, rather than freezing it there.
+        // The start and the prior: the previous estimate moved on at each joint's last measured
+        // rate (the frames come at a fixed rate), which carries a joint through moments the
+        // images cannot see it, rather than freezing it there.
         let start: Vec<f64> = self
             .previous
             .iter()
