@@ -6,6 +6,7 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 use armsight::headless::{self, RunOptions};
+use armsight::report;
 use armsight::robot::{IkOptions, Kinematics};
 use armsight::scenario::{DEFAULT_SCENARIO, Scenario};
 
@@ -171,6 +172,13 @@ fn run(options: RunOptions) -> Result<(), String> {
             .map(|(m, d)| format!("{m} {}/{}", d.missed, d.partial))
             .collect();
         println!("  {camera} missed/partial: {}", missed.join(", "));
+    }
+    for camera in report::blind_cameras(&summary.detections, summary.estimated_frames) {
+        eprintln!(
+            "warning: {camera} saw none of the markers in any of the {} frames: the scene was \
+             probably not drawn (look at a frame with --save-frames)",
+            summary.estimated_frames
+        );
     }
     println!(
         "  {} camera frame pairs ({:.1} pairs per wall second)",

@@ -72,6 +72,22 @@ pub struct DetectionCount {
     pub partial: u64,
 }
 
+/// The cameras that saw none of the markers in any of the `frames` estimated frames (none when
+/// `frames` is 0): most likely the scene was never drawn, which every figure of the run would
+/// then reflect.
+pub fn blind_cameras(
+    detections: &BTreeMap<String, BTreeMap<String, DetectionCount>>,
+    frames: u64,
+) -> Vec<String> {
+    detections
+        .iter()
+        .filter(|(_, markers)| {
+            frames > 0 && !markers.is_empty() && markers.values().all(|d| d.missed >= frames)
+        })
+        .map(|(camera, _)| camera.clone())
+        .collect()
+}
+
 /// The summary of a run, written as `summary.json`. Other tools read these key names: keep them.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct Summary {
@@ -929,5 +945,27 @@ mod tests {
     fn no_rows_give_a_plus_zero_mean_not_minus_zero() {
         // `Sum` for f64 starts from -0.0, which the summary printed as "-0.0".
         assert_eq!(mean_residual_px(&[]).to_bits(), 0.0f64.to_bits());
+    }
+
+    #[test]
+    fn a_camera_that_missed_every_marker_in_every_frame_is_blind() {
+        let count = |missed| DetectionCount { missed, partial: 0 };
+        let camera = |missed: [u64; 2]| -> BTreeMap<String, DetectionCount> {
+            [
+                ("green".to_string(), count(missed[0])),
+                ("red".to_string(), count(missed[1])),
+            ]
+            .into_iter()
+            .collect()
+        };
+        let detections: BTreeMap<String, BTreeMap<String, DetectionCount>> = [
+            ("camera1".to_string(), camera([10, 10])),
+            ("camera2".to_string(), camera([10, 9])),
+        ]
+        .into_iter()
+        .collect();
+        assert_eq!(blind_cameras(&detections, 10), vec!["camera1".to_string()]);
+        assert!(blind_cameras(&detections, 11).is_empty());
+        assert!(blind_cameras(&detections, 0).is_empty());
     }
 }
