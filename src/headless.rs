@@ -166,8 +166,8 @@ fn capture_app(robot: RobotDescription, scenario: Scenario) -> App {
 /// spawns the scene), each step that ends on a capture instant, and every step until the render
 /// world has settled (see [`render_settled`]) update the render world too: the others run the
 /// main world alone, since no camera renders in them (a full update costs a render-world pass even
-/// with every camera off). Nothing changes an asset in those steps, so the render world misses no
-/// asset event.
+/// with every camera off). Nothing of ours changes an asset in those steps, and Bevy's own loads
+/// that the scene needs are done before them, so the render world misses no asset event it needs.
 pub fn step(app: &mut App) {
     let clock = *app.world().resource::<SimClock>();
     let renders = app.world().contains_resource::<CaptureQueue>();
