@@ -166,6 +166,40 @@ const VISIBILITY_TIE: f64 = 0.02;
 /// The steady offset is learnt only with the end effector (as seen) this near the target (m).
 const OFFSET_NEAR_M: f64 = 0.1;
 
+/// The damped task projection at one pose (see [`JacobianController::task_projection`]).
+struct TaskProjector<'a> {
+    /// The end effector's Jacobian, one column per joint.
+    columns: Vec<Vector3<f64>>,
+    /// `(J J^T + l^2 I)^-1` over the free joints; `None` if singular.
+    inverse: Option<Matrix3<f64>>,
+    /// Per joint: held out of the projection.
+    frozen: &'a [bool],
+}
+
+impl TaskProjector<'_> {
+    /// `J^T (J J^T + l^2 I)^-1 J dq`, 0 for the frozen joints, as computed, finite or not; `None`
+    /// if `J J^T + l^2 I` is singular.
+    fn project(&self, dq: &[f64]) -> Option<Vec<f64>> {
+        let free = |i: usize| !self.frozen[i];
+        let mut moved = Vector3::zeros();
+        for i in (0..dq.len()).filter(|&i| free(i)) {
+            moved += self.columns[i] * dq[i];
+        }
+        let y = self.inverse? * moved;
+        Some(
+            (0..dq.len())
+                .map(|i| {
+                    if free(i) {
+                        self.columns[i].dot(&y)
+                    } else {
+                        0.0
+                    }
+                })
+                .collect(),
+        )
+    }
+}
+
 /// The fastest the controller moves a joint (rad/s): several times what following SPEC's target
 /// needs (about 0.2 rad/s), and slow enough that no joint turns more than 0.05 rad between frames.
 pub const MAX_CONTROL_RATE: f64 = 1.5;
@@ -546,23 +580,25 @@ impl JacobianController {
     /// `J^T (J J^T + l^2 I)^-1 J dq` over the free joints at `q` (0 for the frozen ones), as
     /// computed, finite or not; `None` if `J J^T + l^2 I` is singular.
     fn task_projection(&self, q: &[f64], dq: &[f64]) -> Option<Vec<f64>> {
-        let n = q.len();
-        let mut columns = vec![Vector3::zeros(); n];
+        self.task_projector(q).project(dq)
+    }
+
+    /// The damped Jacobian of the free joints at `q`, inverted once for any number of
+    /// [`TaskProjector::project`]s at that pose.
+    fn task_projector(&self, q: &[f64]) -> TaskProjector<'_> {
+        let mut columns = vec![Vector3::zeros(); q.len()];
         self.kinematics
             .point_and_jacobian(q, self.kinematics.end_effector_point(), &mut columns);
-        let free = |i: usize| !self.config.frozen[i];
+        let frozen = &self.config.frozen;
         let mut a: Matrix3<f64> = Matrix3::identity() * self.config.damping.powi(2);
-        let mut moved = Vector3::zeros();
-        for i in (0..n).filter(|&i| free(i)) {
-            a += columns[i] * columns[i].transpose();
-            moved += columns[i] * dq[i];
+        for (c, _) in columns.iter().zip(frozen).filter(|(_, f)| !**f) {
+            a += c * c.transpose();
         }
-        let y = a.try_inverse()? * moved;
-        Some(
-            (0..n)
-                .map(|i| if free(i) { columns[i].dot(&y) } else { 0.0 })
-                .collect(),
-        )
+        TaskProjector {
+            inverse: a.try_inverse(),
+            columns,
+            frozen,
+        }
     }
 
     /// Whether more joints are free than the three position coordinates, and the null space pulls.
@@ -575,12 +611,13 @@ impl JacobianController {
     /// to a target at `target`: the null space of the damped Jacobian at `q`.
     fn null_space_pull(&self, q: &[f64], target: &Point3<f64>) -> Vec<f64> {
         let n = q.len();
+        let projector = self.task_projector(q);
         // Keeping the target in view comes first; else away from the limits.
         let pull = self
-            .visibility_pull(q, target)
+            .visibility_pull(q, target, &projector)
             .unwrap_or_else(|| self.limit_pull(q));
         // What is left of the pull once its part that moves the end effector is taken away.
-        let Some(task) = self.task_projection(q, &pull) else {
+        let Some(task) = projector.project(&pull) else {
             return vec![0.0; n];
         };
         (0..n)
@@ -621,8 +658,13 @@ impl JacobianController {
     /// are tried (each solved again for the target); if one hides clearly less of the target than
     /// `q`, the arm moves towards it, by at most `null_space_gain` of a joint's half range per
     /// period. A look around rather than a gradient: how much a link hides of the outline changes
-    /// in steps as the outline's points pass behind it.
-    fn visibility_pull(&self, q: &[f64], target: &Point3<f64>) -> Option<Vec<f64>> {
+    /// in steps as the outline's points pass behind it. `projector` is the task projection at `q`.
+    fn visibility_pull(
+        &self,
+        q: &[f64],
+        target: &Point3<f64>,
+        projector: &TaskProjector,
+    ) -> Option<Vec<f64>> {
         let n = q.len();
         let view = self.config.viewpoints.as_ref()?;
         let cost = |q: &[f64]| self.bodies.occlusion(&self.kinematics, q, target, view);
@@ -637,7 +679,7 @@ impl JacobianController {
             .filter_map(|i| {
                 let mut e = vec![0.0; n];
                 e[i] = 1.0;
-                let task = self.task_projection(q, &e)?;
+                let task = projector.project(&e)?;
                 let v: Vec<f64> = e.iter().zip(&task).map(|(a, b)| a - b).collect();
                 let norm = v.iter().map(|x| x * x).sum::<f64>().sqrt();
                 norm.is_finite().then_some((v, norm))
