@@ -37,8 +37,10 @@ fn circling(distractor: bool) -> Scenario {
 
 /// One rendering app at a time in this test process: with the two tests' apps rendering at once
 /// (the test harness runs them on two threads), the first test's arm never left its start pose in
-/// 2 of 15 runs (the same record each time); alone, or one after the other, in none of 22. Bevy's task pools are
-/// shared by every app in a process; the app itself is meant to be one per process.
+/// 2 of 15 runs (the same record each time); alone, or one after the other, in none of 22. The
+/// likeliest cause, since found and mended in `headless::step` (a shader library that finished
+/// loading during main-world-only updates was missed, and nothing was ever drawn), gets likelier
+/// under load; the lock stays, as the app is meant to be one per process.
 static RENDERING: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
 /// Runs a follow scenario for `seconds`; returns the record.
