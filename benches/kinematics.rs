@@ -2,7 +2,7 @@
 //! from a cold start (the home pose).
 
 use armsight::robot::{IkOptions, Kinematics, RobotDescription};
-use criterion::{Criterion, criterion_group, criterion_main};
+use criterion::{Criterion, criterion_main};
 use nalgebra::{Point3, Vector3};
 use std::hint::black_box;
 
@@ -62,5 +62,8 @@ fn kinematics(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, kinematics);
-criterion_main!(benches);
+/// Criterion's group, in a module of its own: its macro writes an undocumented public function.
+mod group {
+    criterion::criterion_group!(benches, super::kinematics);
+}
+criterion_main!(group::benches);

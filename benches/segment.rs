@@ -5,7 +5,7 @@ use armsight::robot::RobotDescription;
 use armsight::scenario::TARGET_COLOUR;
 use armsight::vision::segment::marker_palette;
 use armsight::vision::{PaletteColour, SegmentOptions, Segmenter};
-use criterion::{Criterion, Throughput, criterion_group, criterion_main};
+use criterion::{Criterion, Throughput, criterion_main};
 use std::hint::black_box;
 
 fn frame(name: &str) -> (Vec<u8>, u32, u32) {
@@ -52,7 +52,7 @@ fn segment(c: &mut Criterion) {
         });
     }
     // The same frame with noise added (uniform, +-6 per channel, as a camera's sensor would give;
-    // SPEC's cameras have none): no two neighbouring pixels are equal any more, so every pixel
+    // the assignment's cameras have none): no two neighbouring pixels are equal any more, so every pixel
     // goes through the colour table, the case the one-colour runs cannot speed up.
     let (mut rgba, w, h) = frame("camera1_vision1_frame200.png");
     let mut state = 0x9e37_79b9_7f4a_7c15u64;
@@ -71,5 +71,8 @@ fn segment(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, segment);
-criterion_main!(benches);
+/// Criterion's group, in a module of its own: its macro writes an undocumented public function.
+mod group {
+    criterion::criterion_group!(benches, super::segment);
+}
+criterion_main!(group::benches);

@@ -43,9 +43,12 @@ enum Command {
         /// A robot description file instead of the built-in ivr2021.
         #[arg(long)]
         robot: Option<PathBuf>,
-        /// Draw no progress bar.
+        /// Show no progress (a bar on a terminal, a line per tenth of the run otherwise).
         #[arg(long)]
         quiet: bool,
+        /// Show Bevy's whole log, not just the warnings that matter (`RUST_LOG` also works).
+        #[arg(long)]
+        verbose: bool,
         /// Physics only: render no camera frames (much faster).
         #[arg(long)]
         no_capture: bool,
@@ -54,7 +57,7 @@ enum Command {
         save_frames: Option<u64>,
     },
     /// Forward kinematics: the end effector and every marker centre at these joint angles (rad),
-    /// in the frame of joint1 (SPEC's frame of K(q)).
+    /// in the frame of joint1 (the assignment's frame of K(q)).
     #[command(allow_negative_numbers = true)]
     Fk {
         /// One angle per joint (rad).
@@ -99,6 +102,7 @@ pub fn main() -> ExitCode {
             out,
             robot,
             quiet,
+            verbose,
             no_capture,
             save_frames,
         } => run(RunOptions {
@@ -107,6 +111,7 @@ pub fn main() -> ExitCode {
             out,
             robot,
             progress: !quiet,
+            verbose,
             capture: !no_capture,
             save_frames,
         }),
@@ -145,6 +150,14 @@ fn view(scenario: &str, robot: Option<PathBuf>) -> Result<(), String> {
 }
 
 fn run(options: RunOptions) -> Result<(), String> {
+    // Mesa's Vulkan device-select layer looks for a Wayland compositor and, finding none, prints
+    // "XDG_RUNTIME_DIR is invalid" twice; a headless run has no display to pick a device for.
+    if std::env::var_os("NODEVICE_SELECT").is_none()
+        && std::env::var_os("WAYLAND_DISPLAY").is_none()
+    {
+        // SAFETY: no other thread runs yet (the app is built below).
+        unsafe { std::env::set_var("NODEVICE_SELECT", "1") };
+    }
     let summary = headless::run(&options).map_err(|e| e.to_string())?;
     println!(
         "{}: {:.1} sim s in {:.1} wall s ({:.1}x real time), {} physics steps",

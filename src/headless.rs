@@ -1,27 +1,27 @@
 //! Headless runs: a scenario with no window, as fast as the machine allows, written to a folder.
 
+use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use bevy::prelude::*;
 use bevy::time::TimeUpdateStrategy;
 
-use crate::report::{self, ReportError, Summary};
-use crate::robot::{DescriptionError, RobotDescription};
-use crate::scenario::{Scenario, ScenarioError};
 use bevy::render::pipelined_rendering::PipelinedRenderingPlugin;
 use bevy::render::render_resource::PipelineCache;
 use bevy::render::{RenderApp, RenderPlugin};
 use bevy::window::ExitCondition;
 use bevy::winit::WinitPlugin;
 
-use crate::sim::capture::{CameraRig, CapturePlugin, CaptureQueue, CpuFrame, CurrentFrames};
-use crate::sim::light::LightPlugin;
-use crate::sim::perception::{PerceptionPlugin, estimator_config};
+use crate::app::{ArmsightPlugin, Stages};
+use crate::report::{ReportError, RunData, RunFacts, Summary};
+use crate::robot::{DescriptionError, RobotDescription};
+use crate::scenario::{Scenario, ScenarioError};
+use crate::sim::capture::{CameraRig, CaptureQueue, CpuFrame, CurrentFrames};
+use crate::sim::clock::SimClock;
+use crate::sim::model::{ActiveScenario, RobotModel};
+use crate::sim::perception::estimator_config;
 use crate::sim::record::RunRecord;
-use crate::sim::visuals::SceneVisualsPlugin;
-use crate::sim::{ActiveScenario, RobotModel, SimClock, SimulationPlugin};
-use crate::vision::CameraSpec;
 
 /// What to run and where to write it.
 #[derive(Clone, Debug)]
@@ -34,8 +34,10 @@ pub struct RunOptions {
     pub out: PathBuf,
     /// A robot description file instead of the built-in `ivr2021`.
     pub robot: Option<PathBuf>,
-    /// Whether to draw a progress bar on the terminal.
+    /// Whether to show progress: a bar on a terminal, a line per tenth of the run otherwise.
     pub progress: bool,
+    /// Whether to show Bevy's whole log (its info lines too), not just the warnings that matter.
+    pub verbose: bool,
     /// Whether to render the cameras (off: physics only, no frames).
     pub capture: bool,
     /// Write every N-th frame pair as PNG into `out/frames/`.
@@ -95,7 +97,11 @@ pub fn simulation_app(robot: RobotDescription, scenario: Scenario) -> App {
     app.add_plugins((
         MinimalPlugins,
         TransformPlugin,
-        SimulationPlugin { robot, scenario },
+        ArmsightPlugin {
+            robot,
+            scenario,
+            stages: Stages::Physics,
+        },
     ))
     .insert_resource(TimeUpdateStrategy::ManualDuration(step));
     ready(app)
@@ -114,19 +120,33 @@ fn ready(mut app: App) -> App {
 /// frames (see [`crate::sim::capture`]) and estimates the joints from them, one fixed step per
 /// `update()`, in sim time.
 pub fn rendering_app(robot: RobotDescription, scenario: Scenario) -> App {
-    let mut app = capture_app(robot, scenario);
-    app.add_plugins(PerceptionPlugin);
-    ready(app)
+    headless_app(robot, scenario, Stages::All, false)
 }
 
 /// Like [`rendering_app`] without perception: the frames are captured and nothing else.
 pub fn capture_only_app(robot: RobotDescription, scenario: Scenario) -> App {
-    ready(capture_app(robot, scenario))
+    headless_app(robot, scenario, Stages::Capture, false)
 }
 
-fn capture_app(robot: RobotDescription, scenario: Scenario) -> App {
+/// Bevy's log in headless runs: warnings, less the ones a headless run on a software renderer
+/// expects (the renderer's "software rendering is slow", and bevy_time's warning about the render
+/// world's clock, which the main-world-only updates of [`step`] leave unsent). `RUST_LOG`
+/// replaces it.
+pub const QUIET_LOG: &str = "warn,bevy_render::renderer=error,bevy_time=error";
+
+/// A windowless app that runs `stages` of `scenario` with a renderer, one fixed step per
+/// `update()`, in sim time; `verbose` shows Bevy's info lines too (else [`QUIET_LOG`]).
+pub fn headless_app(
+    robot: RobotDescription,
+    scenario: Scenario,
+    stages: Stages,
+    verbose: bool,
+) -> App {
     let step = Duration::from_secs_f64(scenario.timestep());
-    let specs = CameraSpec::spec_pair(scenario.capture_width, scenario.capture_height).to_vec();
+    let filter = match verbose {
+        true => format!("{},bevy_time=error", bevy::log::DEFAULT_FILTER),
+        false => QUIET_LOG.to_string(),
+    };
     let mut app = App::new();
     app.add_plugins(
         DefaultPlugins
@@ -140,10 +160,9 @@ fn capture_app(robot: RobotDescription, scenario: Scenario) -> App {
                 synchronous_pipeline_compilation: true,
                 ..default()
             })
-            // Main-world-only updates (see `step`) leave the render world's clock unsent, which
-            // bevy_time warns about on every such update: expected here, so not logged.
             .set(bevy::log::LogPlugin {
-                filter: format!("{},bevy_time=error", bevy::log::DEFAULT_FILTER),
+                filter,
+                fmt_layer: plain_log_lines,
                 ..default()
             })
             .disable::<WinitPlugin>()
@@ -151,15 +170,23 @@ fn capture_app(robot: RobotDescription, scenario: Scenario) -> App {
             // (frames come back blank); `step` relies on that, and gains more from it.
             .disable::<PipelinedRenderingPlugin>(),
     )
-    .insert_resource(ClearColor(Color::srgb(0.62, 0.72, 0.85)))
-    .add_plugins((
-        SimulationPlugin { robot, scenario },
-        SceneVisualsPlugin,
-        CapturePlugin { specs },
-        LightPlugin,
-    ))
+    .add_plugins(ArmsightPlugin {
+        robot,
+        scenario,
+        stages,
+    })
     .insert_resource(TimeUpdateStrategy::ManualDuration(step));
-    app
+    ready(app)
+}
+
+/// Log lines on stderr, with colour only on a terminal (and not with `NO_COLOR` set).
+fn plain_log_lines(_: &mut App) -> Option<bevy::log::BoxedFmtLayer> {
+    let colour = std::io::stderr().is_terminal() && std::env::var_os("NO_COLOR").is_none();
+    Some(Box::new(
+        bevy::log::tracing_subscriber::fmt::Layer::default()
+            .with_writer(std::io::stderr)
+            .with_ansi(colour),
+    ))
 }
 
 /// Advances a headless app by one physics step. With rendering, only the first update (which
@@ -171,11 +198,7 @@ fn capture_app(robot: RobotDescription, scenario: Scenario) -> App {
 pub fn step(app: &mut App) {
     let clock = *app.world().resource::<SimClock>();
     let renders = app.world().contains_resource::<CaptureQueue>();
-    if renders
-        && clock.step > 0
-        && !(clock.step + 1).is_multiple_of(clock.steps_per_capture)
-        && render_settled(app)
-    {
+    if renders && clock.step > 0 && !clock.next_is_capture_step() && render_settled(app) {
         app.main_mut().update();
     } else {
         app.update();
@@ -299,7 +322,7 @@ pub fn run(options: &RunOptions) -> Result<Summary, RunError> {
 
     let started = Instant::now();
     let mut app = if options.capture {
-        rendering_app(robot.clone(), scenario)
+        headless_app(robot.clone(), scenario, Stages::All, options.verbose)
     } else {
         simulation_app(robot.clone(), scenario)
     };
@@ -321,7 +344,10 @@ pub fn run(options: &RunOptions) -> Result<Summary, RunError> {
             }
         }
     };
-    let bar = if options.progress {
+    // A bar on a terminal; elsewhere (a log, a pipe) a line per tenth of the run.
+    let on_terminal = std::io::stderr().is_terminal();
+    let mut next_tenth = 1;
+    let bar = if options.progress && on_terminal {
         indicatif::ProgressBar::new(steps)
     } else {
         indicatif::ProgressBar::hidden()
@@ -340,6 +366,14 @@ pub fn run(options: &RunOptions) -> Result<Summary, RunError> {
             bar.set_position(done);
             bar.set_message(format!("{:.1}/{:.1}", done as f64 / physics_hz, duration));
         }
+        if options.progress && !on_terminal && done * 10 >= next_tenth * steps {
+            eprintln!(
+                "{name}: {:.1} of {duration:.1} sim s, {:.0} s wall",
+                done as f64 / physics_hz,
+                started.elapsed().as_secs_f64()
+            );
+            next_tenth += 1;
+        }
     });
     if options.capture {
         save(drain_frames(&mut app, 100));
@@ -351,19 +385,21 @@ pub fn run(options: &RunOptions) -> Result<Summary, RunError> {
     let wall_s = started.elapsed().as_secs_f64();
 
     let clock = *app.world().resource::<SimClock>();
-    let estimated = estimator_config(
-        app.world().resource::<RobotModel>(),
-        app.world().resource::<ActiveScenario>(),
-    )
-    .estimated;
-    let record = app.world().resource::<RunRecord>();
     let active = app.world().resource::<ActiveScenario>();
+    let estimated = estimator_config(app.world().resource::<RobotModel>(), active).estimated;
     let frozen = active.scenario.joints.frozen(&robot);
-    let sim_s = clock.time();
-    let summary = Summary {
+    let record = app.world().resource::<RunRecord>();
+    let data = RunData::new(
+        &robot,
+        &active.schedule,
+        &frozen,
+        &camera_names,
+        &estimated,
+        &record.rows,
+    );
+    let summary = data.summary(RunFacts {
         scenario: name,
-        robot: robot.name.clone(),
-        sim_s,
+        sim_s: clock.time(),
         wall_s,
         captured_frames: app
             .world()
@@ -371,28 +407,7 @@ pub fn run(options: &RunOptions) -> Result<Summary, RunError> {
             .map_or(0, |q| q.pairs_completed),
         physics_steps: clock.step,
         physics_hz,
-        realtime_factor: if wall_s > 0.0 { sim_s / wall_s } else { 0.0 },
-        settle_s: report::SETTLE_S,
-        physics_tracking: report::command_tracking(&robot, &record.rows, report::SETTLE_S),
-        joints: report::estimate_errors(&estimated, &record.rows),
-        detections: report::detection_counts(&robot, &camera_names, &record.rows),
-        estimated_frames: report::estimated_frames(&record.rows),
-        mean_residual_px: report::mean_residual_px(&record.rows),
-        tracking: report::tracking(&robot, &frozen, &record.rows, report::TRACKING_SETTLE_S),
-        fk_check: report::fk_check(&robot, &active.schedule, &record.rows),
-    };
-    if let Some(fk) = &summary.fk_check {
-        report::write_fk_table(&options.out.join("fk_table.csv"), &robot, fk)?;
-    }
-    report::write_tracking_plot(&options.out.join("plots"), &robot, &frozen, &record.rows)?;
-    report::write_timeseries(
-        &options.out.join("timeseries.csv"),
-        &robot,
-        &camera_names,
-        &record.rows,
-    )?;
-    report::write_summary(&options.out.join("summary.json"), &summary)?;
-    report::write_summary_markdown(&options.out.join("summary.md"), &summary)?;
-    report::write_joint_plots(&options.out.join("plots"), &robot, &estimated, &record.rows)?;
+    });
+    data.write(&options.out, &summary)?;
     Ok(summary)
 }

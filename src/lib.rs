@@ -4,6 +4,7 @@
 //! ordered ECS stages on a fixed timestep in sim time ([`PipelineStage`]); the maths behind each
 //! stage lives in Bevy-free modules ([`robot`], [`scenario`]) so it can be tested and reused alone.
 
+pub mod app;
 pub mod control;
 pub mod data_file;
 pub mod estimate;
@@ -17,7 +18,6 @@ mod test_rng;
 
 #[cfg(not(target_arch = "wasm32"))]
 pub mod headless;
-#[cfg(not(target_arch = "wasm32"))]
 pub mod report;
 pub mod ui;
 

@@ -175,7 +175,7 @@ impl JointMotion {
 pub struct TargetMotion {
     /// Sphere radius (m).
     pub radius: f64,
-    /// Position in the frame of the first joint (SPEC's frame of `K(q)`), per axis.
+    /// Position in the frame of the first joint (the assignment's frame of `K(q)`), per axis.
     pub x: Signal,
     /// See `x`.
     pub y: Signal,
@@ -231,7 +231,7 @@ pub struct Scenario {
     /// Height of each camera image (px).
     #[serde(default = "default_image_size")]
     pub capture_height: u32,
-    /// Whether the ambient light ramps as a triangle wave (SPEC's deliberate disturbance).
+    /// Whether the ambient light ramps as a triangle wave (the assignment's deliberate disturbance).
     #[serde(default = "default_true")]
     pub lighting_ramp: bool,
     /// What drives the joints.

@@ -3,7 +3,7 @@
 
 use armsight::estimate::target::TargetSeen;
 use armsight::headless::{rendering_app, run_steps};
-use armsight::report::tracking;
+use armsight::report::stats::{reachable_rows, tracking};
 use armsight::robot::RobotDescription;
 use armsight::scenario::Scenario;
 use armsight::sim::record::RunRecord;
@@ -58,7 +58,9 @@ fn follow(scenario: Scenario, seconds: f64) -> RunRecord {
 fn the_end_effector_follows_the_target_it_sees() {
     let robot = RobotDescription::default_robot();
     let record = follow(circling(false), 10.0);
-    let t = tracking(&robot, &[false, true, false, false], &record.rows, 4.0).expect("controlled");
+    let frozen = [false, true, false, false];
+    let reachable = reachable_rows(&robot, &frozen, &record.rows);
+    let t = tracking(&record.rows, &reachable, 4.0).expect("controlled");
     eprintln!("{t:#?}");
     assert_eq!(t.reachable_frames, t.frames, "the whole circle is in reach");
     // The arm starts 4.7 m from the target. Once on it, the end effector's marker hides the
@@ -137,7 +139,9 @@ fn vision_follows_the_sphere_not_the_box_beside_it() {
         "sphere and box were seen apart in only {both} of {rows} frames"
     );
     assert!(seen > 30, "the sphere was located in {seen} frames");
-    let t = tracking(&robot, &[false, true, false, false], &record.rows, 4.0).expect("controlled");
+    let frozen = [false, true, false, false];
+    let reachable = reachable_rows(&robot, &frozen, &record.rows);
+    let t = tracking(&record.rows, &reachable, 4.0).expect("controlled");
     eprintln!("{t:#?}");
     assert!(t.rms_reachable_m <= 0.15, "RMS {} m", t.rms_reachable_m);
 }

@@ -2,7 +2,7 @@
 //! images alone, checked against physics truth.
 
 use armsight::headless::{drain_frames, rendering_app, run_steps};
-use armsight::report::estimate_errors;
+use armsight::report::stats::estimate_errors;
 use armsight::robot::RobotDescription;
 use armsight::scenario::Scenario;
 use armsight::sim::perception::estimator_config;

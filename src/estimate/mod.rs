@@ -14,6 +14,7 @@
 //! starting from it keeps the solution on the same branch, so there are no +-pi flips.
 
 pub mod target;
+pub mod track;
 
 use nalgebra::{DMatrix, DVector, Point3, Vector2, Vector3};
 

@@ -18,6 +18,7 @@
 
 use nalgebra::{Matrix3, Point3, Vector2, Vector3};
 
+use crate::estimate::track::TargetTrack;
 use crate::estimate::{JointEstimate, JointEstimator, Visibility};
 use crate::vision::camera::triangulate;
 use crate::vision::sphere::{
@@ -190,23 +191,17 @@ fn fit_circle(rim: &[Vector2<f64>], radius: Option<f64>, start: Vector2<f64>) ->
         .then_some(CircleFit { centre: c, rms })
 }
 
-/// Finds the target sphere in each frame pair, remembering where it was last seen (for the size
-/// of its image).
+/// Finds the target sphere in each frame pair, near where its [`TargetTrack`] expects it.
 #[derive(Clone, Debug)]
 pub struct TargetLocator {
     cameras: Vec<CameraCalibration>,
     radius: f64,
-    last: Option<Point3<f64>>,
 }
 
 impl TargetLocator {
     /// A locator for a sphere of `radius` (m) seen by these cameras.
     pub fn new(cameras: Vec<CameraCalibration>, radius: f64) -> Self {
-        Self {
-            cameras,
-            radius,
-            last: None,
-        }
+        Self { cameras, radius }
     }
 
     /// The image radius (px) of the sphere at `centre` in camera `c`.
@@ -223,16 +218,19 @@ impl TargetLocator {
             .min_by(|a, b| a.rms.total_cmp(&b.rms))
     }
 
-    /// The target from each camera's orange regions (in camera order), where whoever tracks it
-    /// predicts it for these frames (if anywhere) and the markers as the joint estimate has them.
+    /// The target from each camera's orange regions (in camera order) in the frames of time `t`,
+    /// given its track (where it predicts the target then, else where it was last located) and
+    /// the markers as the joint estimate has them. Feed the result back to the track.
     pub fn locate(
-        &mut self,
+        &self,
         regions: &[Vec<Region>],
-        predicted: Option<Point3<f64>>,
+        track: &TargetTrack,
+        t: f64,
         markers: &MarkerScene,
     ) -> TargetObservation {
         let n = regions.len().min(self.cameras.len());
-        let near = predicted.or(self.last);
+        let predicted = track.predict(t);
+        let near = predicted.or(track.last_located());
         // Circles fitted in each image alone: of the image size where the target is predicted or
         // was last seen, or else (never seen, or seen long ago at another depth) of any size.
         let fits: Vec<Option<CircleFit>> = (0..n)
@@ -248,9 +246,6 @@ impl TargetLocator {
         let start = self.triangulate(&fits).or(near);
         let joint = start.and_then(|s| self.fit_rims(&regions[..n], s, markers));
         let position = joint.as_ref().map(|(p, _)| *p);
-        if position.is_some() {
-            self.last = position;
-        }
         // What the pieces that show measure: the position's fit, or else (the arm hides most of
         // the sphere, as it does whenever the end effector is on it) the outline near where the
         // target is predicted, in one camera or both. Only near the prediction: a box corner can
@@ -572,12 +567,17 @@ mod tests {
             .collect()
     }
 
+    /// The track of a target never seen: no prediction, never located.
+    fn unseen() -> TargetTrack {
+        TargetTrack::default()
+    }
+
     #[test]
     fn locates_the_sphere_whole_or_half_hidden_and_passes_over_a_box() {
         for p in [[3.0, 0.5, 5.0], [-2.0, 4.0, 4.0], [0.5, -3.0, 5.5]] {
             let centre = Point3::new(p[0], p[1], p[2] + 0.5);
             for hide in [false, true] {
-                let mut locator = TargetLocator::new(cameras(), 0.25);
+                let locator = TargetLocator::new(cameras(), 0.25);
                 let regions: Vec<Vec<Region>> = views(&centre, 0.25)
                     .into_iter()
                     .map(|(c, r)| {
@@ -587,7 +587,7 @@ mod tests {
                         vec![distractor, sphere]
                     })
                     .collect();
-                let seen = locator.locate(&regions, None, &MarkerScene::default());
+                let seen = locator.locate(&regions, &unseen(), 0.0, &MarkerScene::default());
                 let found = seen.position.unwrap_or_else(|| {
                     panic!(
                         "hidden {hide} {p:?}: {seen:?} {:?}",
@@ -610,18 +610,16 @@ mod tests {
     fn a_short_arc_in_one_image_counts_with_the_other_image() {
         let centre = Point3::new(2.0, 3.0, 5.0);
         let v = views(&centre, 0.25);
-        let mut locator = TargetLocator::new(cameras(), 0.25);
-        // Seen whole once, 10 cm away: the locator knows roughly where and how large it is.
+        let locator = TargetLocator::new(cameras(), 0.25);
+        let mut track = TargetTrack::default();
+        // Seen whole once, 10 cm away: the track knows roughly where and how large it is.
         let before: Vec<Vec<Region>> = views(&(centre + Vector3::new(0.1, 0.0, 0.0)), 0.25)
             .iter()
             .map(|(c, r)| vec![disc_region(*c, *r, |_, _| false)])
             .collect();
-        assert!(
-            locator
-                .locate(&before, None, &MarkerScene::default())
-                .position
-                .is_some()
-        );
+        let seen = locator.locate(&before, &track, 0.0, &MarkerScene::default());
+        assert!(seen.position.is_some());
+        track.observe_sighting(0.0, seen.position, seen.measurement);
         // Now camera1 sees half of it, camera2 only its left third.
         let (c1, r1) = v[0];
         let (c2, r2) = v[1];
@@ -634,7 +632,7 @@ mod tests {
             "camera2's arc alone is too short"
         );
         let found = locator
-            .locate(&regions, None, &MarkerScene::default())
+            .locate(&regions, &track, 0.1, &MarkerScene::default())
             .position
             .expect("found");
         assert!((found - centre).norm() < 0.03, "{found} vs {centre}");
@@ -644,20 +642,20 @@ mod tests {
     fn found_again_after_long_unseen_at_another_depth() {
         // Last located far from both cameras; seen next (after a long time hidden) 3 to 4 m
         // nearer to both, so its image is 15 to 30 % larger than where it was last seen.
-        let mut locator = TargetLocator::new(cameras(), 0.25);
-        for (p, m) in [
-            (Point3::new(-0.45, 1.2, 4.9), "first"),
-            (Point3::new(2.1, -3.1, 6.0), "again"),
+        let locator = TargetLocator::new(cameras(), 0.25);
+        let mut track = TargetTrack::default();
+        for (t, p, m) in [
+            (0.0, Point3::new(-0.45, 1.2, 4.9), "first"),
+            (30.0, Point3::new(2.1, -3.1, 6.0), "again"),
         ] {
             let regions: Vec<Vec<Region>> = views(&p, 0.25)
                 .iter()
                 .map(|(c, r)| vec![disc_region(*c, *r, |_, _| false)])
                 .collect();
-            let found = locator
-                .locate(&regions, None, &MarkerScene::default())
-                .position
-                .expect(m);
+            let seen = locator.locate(&regions, &track, t, &MarkerScene::default());
+            let found = seen.position.expect(m);
             assert!((found - p).norm() < 0.02, "{m}: {found} vs {p}");
+            track.observe_sighting(t, seen.position, seen.measurement);
         }
     }
 
@@ -684,8 +682,11 @@ mod tests {
             discs: vec![vec![disc(&cams[0])], vec![None]],
         };
         let predicted = centre + Vector3::new(0.1, 0.1, -0.1);
-        let mut locator = TargetLocator::new(cams.clone(), 0.25);
-        let seen = locator.locate(&regions, Some(predicted), &hiding);
+        let locator = TargetLocator::new(cams.clone(), 0.25);
+        let mut track = TargetTrack::default();
+        track.observe_position(0.0, predicted);
+        assert_eq!(track.predict(0.1), Some(predicted));
+        let seen = locator.locate(&regions, &track, 0.1, &hiding);
         assert_eq!(seen.position, None, "too little for a position");
         let states: Vec<TargetSeen> = seen.sightings.iter().map(|s| s.seen).collect();
         assert_eq!(states, [TargetSeen::Behind, TargetSeen::Piece]);
@@ -696,22 +697,27 @@ mod tests {
         assert!(error.x.abs() < 0.01 && error.z.abs() < 0.01, "{error}");
         assert!(error.y.abs() < 0.05, "{error}");
         // Without the marker, y stays where it was predicted.
-        let seen = locator.locate(&regions, Some(predicted), &MarkerScene::default());
+        let seen = locator.locate(&regions, &track, 0.1, &MarkerScene::default());
         let error = seen.measurement.expect("measured").centre - centre;
         assert!(error.y > 0.08, "{error}");
         // Without a prediction, no piece counts.
-        assert_eq!(locator.locate(&regions, None, &hiding).measurement, None);
+        assert_eq!(
+            locator
+                .locate(&regions, &unseen(), 0.1, &hiding)
+                .measurement,
+            None
+        );
     }
 
     #[test]
     fn a_box_alone_a_sliver_or_one_camera_gives_no_position() {
         let centre = Point3::new(1.0, 1.0, 5.0);
         let v = views(&centre, 0.25);
-        let mut locator = TargetLocator::new(cameras(), 0.25);
+        let locator = TargetLocator::new(cameras(), 0.25);
         let boxes: Vec<Vec<Region>> = v.iter().map(|(c, r)| vec![square_region(*c, *r)]).collect();
         assert_eq!(
             locator
-                .locate(&boxes, None, &MarkerScene::default())
+                .locate(&boxes, &unseen(), 0.0, &MarkerScene::default())
                 .position,
             None
         );
@@ -722,17 +728,21 @@ mod tests {
             .collect();
         assert_eq!(
             locator
-                .locate(&slivers, None, &MarkerScene::default())
+                .locate(&slivers, &unseen(), 0.0, &MarkerScene::default())
                 .position,
             None
         );
         let one = vec![vec![disc_region(v[0].0, v[0].1, |_, _| false)], vec![]];
         assert_eq!(
-            locator.locate(&one, None, &MarkerScene::default()).position,
+            locator
+                .locate(&one, &unseen(), 0.0, &MarkerScene::default())
+                .position,
             None
         );
         assert_eq!(
-            locator.locate(&[], None, &MarkerScene::default()).position,
+            locator
+                .locate(&[], &unseen(), 0.0, &MarkerScene::default())
+                .position,
             None
         );
     }

@@ -7,7 +7,11 @@ use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 use plotters::style::FontStyle;
 
-use super::ReportError;
+use nalgebra::Vector3;
+
+use super::error::ReportError;
+use super::record::RecordRow;
+use crate::robot::{Kinematics, RobotDescription};
 
 /// The font the plots are labelled with (Fira Mono, from Bevy's default font; OFL).
 static FONT: &[u8] = include_bytes!("../../assets/fonts/FiraMono-subset.ttf");
@@ -232,4 +236,175 @@ pub fn plot_panels_shaded(
     }
     root.present().map_err(err)?;
     Ok(())
+}
+
+/// Writes `plots/<joint>.png` for every estimated joint: estimate vs truth, and the error.
+pub fn write_joint_plots(
+    dir: &Path,
+    robot: &RobotDescription,
+    estimated: &[bool],
+    rows: &[RecordRow],
+) -> Result<Vec<std::path::PathBuf>, ReportError> {
+    std::fs::create_dir_all(dir).map_err(|source| ReportError::Io {
+        file: dir.to_path_buf(),
+        source,
+    })?;
+    let with_estimate: Vec<&RecordRow> = rows.iter().filter(|r| r.estimate.is_some()).collect();
+    if with_estimate.is_empty() {
+        return Ok(Vec::new());
+    }
+    let time: Vec<f64> = with_estimate.iter().map(|r| r.time).collect();
+    let mut written = Vec::new();
+    for (i, joint) in robot.joints.iter().enumerate() {
+        if !estimated[i] {
+            continue;
+        }
+        let truth: Vec<f64> = with_estimate.iter().map(|r| r.truth[i]).collect();
+        let estimate: Vec<f64> = with_estimate
+            .iter()
+            .map(|r| r.estimate.as_ref().expect("filtered").q[i])
+            .collect();
+        let path = dir.join(format!("{}.png", joint.name));
+        plot_joint(
+            &path,
+            &JointSeries {
+                name: &joint.name,
+                time: &time,
+                truth: &truth,
+                estimate: &estimate,
+            },
+        )?;
+        written.push(path);
+    }
+    Ok(written)
+}
+
+/// Writes `plots/tracking.png`: x, y and z of the target and the end effector, true and as vision
+/// saw them, and the distance between the true ones; the spans of time the target is in reach
+/// (`reachable`, per row) shaded.
+pub fn write_tracking_plot(
+    dir: &Path,
+    robot: &RobotDescription,
+    rows: &[RecordRow],
+    reachable: &[bool],
+) -> Result<Option<std::path::PathBuf>, ReportError> {
+    if !rows.iter().any(|r| r.control.is_some()) {
+        return Ok(None);
+    }
+    std::fs::create_dir_all(dir).map_err(|source| ReportError::Io {
+        file: dir.to_path_buf(),
+        source,
+    })?;
+    let k = Kinematics::new(robot);
+    let origin = k.reference_origin();
+    let time: Vec<f64> = rows.iter().map(|r| r.time).collect();
+    let axis = |i: usize, f: &dyn Fn(&RecordRow) -> Option<[f64; 3]>| -> Vec<f64> {
+        rows.iter()
+            .map(|r| f(r).map_or(f64::NAN, |p| p[i] - origin[i]))
+            .collect()
+    };
+    let target_true = |r: &RecordRow| r.target;
+    let target_seen = |r: &RecordRow| {
+        r.target_seen
+            .as_ref()
+            .and_then(|t| t.position)
+            .map(|p| p.coords.into())
+    };
+    let ee_true = |r: &RecordRow| Some(r.end_effector);
+    let ee_vision = |r: &RecordRow| {
+        r.estimate
+            .as_ref()
+            .map(|e| k.end_effector(&e.q).coords.into())
+    };
+    let series: Vec<[Vec<f64>; 4]> = (0..3)
+        .map(|i| {
+            [
+                axis(i, &target_true),
+                axis(i, &target_seen),
+                axis(i, &ee_true),
+                axis(i, &ee_vision),
+            ]
+        })
+        .collect();
+    let distance: Vec<f64> = rows
+        .iter()
+        .map(|r| {
+            r.target.map_or(f64::NAN, |t| {
+                (Vector3::from(t) - Vector3::from(r.end_effector)).norm()
+            })
+        })
+        .collect();
+    let names = ["x (m)", "y (m)", "z (m)"];
+    let mut panels: Vec<Panel> = series
+        .iter()
+        .zip(names)
+        .map(|(s, y_desc)| Panel {
+            y_desc,
+            lines: vec![
+                Line {
+                    label: "target (truth)",
+                    values: &s[0],
+                    colour: plotters::style::BLACK,
+                    width: 2,
+                },
+                Line {
+                    label: "target (vision)",
+                    values: &s[1],
+                    colour: plotters::style::RGBColor(240, 150, 30),
+                    width: 1,
+                },
+                Line {
+                    label: "end effector (truth)",
+                    values: &s[2],
+                    colour: plotters::style::RGBColor(30, 90, 200),
+                    width: 2,
+                },
+                Line {
+                    label: "end effector (vision)",
+                    values: &s[3],
+                    colour: plotters::style::RGBColor(220, 60, 30),
+                    width: 1,
+                },
+            ],
+            symmetric: false,
+        })
+        .collect();
+    panels.push(Panel {
+        y_desc: "distance (m)",
+        lines: vec![Line {
+            label: "|end effector - target| (truth)",
+            values: &distance,
+            colour: plotters::style::RGBColor(30, 90, 200),
+            width: 1,
+        }],
+        symmetric: false,
+    });
+    // Spans of rows with the target in reach, as the tracking figures count them.
+    let mut spans: Vec<(f64, f64)> = Vec::new();
+    let mut open: Option<f64> = None;
+    for (r, &reach) in rows.iter().zip(reachable) {
+        match (reach, open) {
+            (true, None) => open = Some(r.time),
+            (false, Some(start)) => {
+                spans.push((start, r.time));
+                open = None;
+            }
+            _ => {}
+        }
+    }
+    if let (Some(start), Some(last)) = (open, rows.last()) {
+        spans.push((start, last.time));
+    }
+    let path = dir.join("tracking.png");
+    plot_panels_shaded(
+        &path,
+        "Target vs end effector, frame of joint1 (controller works from vision only)",
+        &time,
+        &panels,
+        Some(Shade {
+            label: "target in reach",
+            spans: &spans,
+        }),
+    )?;
+    Ok(Some(path))
 }

@@ -2,7 +2,9 @@
 
 pub mod description;
 pub mod kinematics;
+pub mod reach;
 pub mod trig;
 
 pub use description::{DescriptionError, RobotDescription};
 pub use kinematics::{ArmPose, IkOptions, IkSolution, Kinematics, LinkPoint};
+pub use reach::is_reachable;

@@ -4,8 +4,9 @@
 use bevy::prelude::*;
 use bevy_rapier3d::prelude::*;
 
-use super::frame::robot_to_bevy_transform;
-use super::{ActiveScenario, RobotModel};
+use super::frame::{robot_to_bevy_point, robot_to_bevy_transform};
+use super::model::{ActiveScenario, RobotModel};
+use crate::scenario::TargetMotion;
 
 /// A link's rigid body; `index` is its place in the robot description's links.
 #[derive(Component, Clone, Copy, Debug, PartialEq, Eq)]
@@ -145,14 +146,42 @@ pub fn spawn_arm(mut commands: Commands, model: Res<RobotModel>, scenario: Res<A
         commands.spawn((
             Name::new("target"),
             TargetSphere,
-            Transform::from_translation(super::drive::target_translation(&model, target, 0.0)),
+            Transform::from_translation(target_translation(&model, target, 0.0)),
         ));
         if target.distractor_box {
             commands.spawn((
                 Name::new("distractor box"),
                 DistractorBox,
-                super::drive::distractor_transform(&model, target, 0.0),
+                distractor_transform(&model, target, 0.0),
             ));
         }
     }
+}
+
+/// A point given in the frame of the first joint (where the target's path is given), as a Bevy
+/// translation.
+fn reference_point_translation(model: &RobotModel, p: [f64; 3]) -> Vec3 {
+    let p = model.kinematics.reference_origin() + nalgebra::Vector3::from(p);
+    robot_to_bevy_point(&nalgebra::Point3::from(p))
+}
+
+/// Where the target is at time `t`, as a Bevy translation.
+pub fn target_translation(model: &RobotModel, motion: &TargetMotion, t: f64) -> Vec3 {
+    reference_point_translation(model, motion.position(t))
+}
+
+/// The distractor box's pose at time `t`: beside the target, turned a little about the vertical so
+/// that each camera sees two of its faces.
+pub fn distractor_transform(model: &RobotModel, motion: &TargetMotion, t: f64) -> Transform {
+    let yaw = nalgebra::UnitQuaternion::from_axis_angle(&nalgebra::Vector3::z_axis(), 0.3);
+    let rotation = robot_to_bevy_transform(&nalgebra::Isometry3::from_parts(
+        nalgebra::Translation3::identity(),
+        yaw,
+    ))
+    .rotation;
+    Transform::from_translation(reference_point_translation(
+        model,
+        motion.distractor_position(t),
+    ))
+    .with_rotation(rotation)
 }

@@ -16,8 +16,9 @@ use bevy::render::gpu_readback::{ReadbackComplete, ReadbackOnce};
 use bevy::render::render_resource::{TextureFormat, TextureUsages};
 use bevy::render::view::{DebandDither, Msaa, Tonemapping};
 
-use super::SimClock;
+use super::clock::SimClock;
 use super::frame::{robot_to_bevy_point, robot_to_bevy_vector};
+use crate::PipelineStage;
 use crate::vision::{CameraCalibration, CameraSpec};
 
 /// One camera image on the CPU.
@@ -135,7 +136,7 @@ impl Plugin for CapturePlugin {
             .add_systems(PostUpdate, request_capture)
             .add_systems(
                 FixedUpdate,
-                take_arrived_frames.in_set(crate::PipelineStage::Capture),
+                take_arrived_frames.in_set(PipelineStage::Capture),
             );
     }
 }
@@ -198,7 +199,7 @@ pub fn request_capture(
     mut queue: ResMut<CaptureQueue>,
     mut cameras: Query<(Entity, &CaptureCamera, &mut Camera)>,
 ) {
-    let index = clock.step / clock.steps_per_capture;
+    let index = clock.capture_index();
     let due = index > queue.last_capture_index.unwrap_or(0);
     for (_, _, mut camera) in &mut cameras {
         if camera.is_active != due {

@@ -6,10 +6,11 @@ use bevy::prelude::*;
 
 use super::arm::{JointCommand, RobotJoint};
 use super::capture::CameraRig;
-use super::perception::LatestEstimate;
-use super::{ActiveScenario, RobotModel, SimClock};
+use super::clock::SimClock;
+use super::model::{ActiveScenario, RobotModel};
+use super::perception::{LatestEstimate, TargetTracking};
 use crate::PipelineStage;
-use crate::control::{ControlStep, ControllerConfig, JacobianController, Viewpoints};
+use crate::control::{ControlStep, ControllerConfig, JacobianController, TargetAhead, Viewpoints};
 
 /// The controller of a controlled scenario, and what it last did.
 #[derive(Resource, Debug)]
@@ -18,8 +19,6 @@ pub struct Control {
     pub controller: JacobianController,
     /// Frame time of the newest estimate planned from.
     pub used: Option<f64>,
-    /// Frame time of the newest target sighting taken.
-    pub seen_target: Option<f64>,
     /// The newest plan.
     pub last: Option<ControlStep>,
     /// Seconds between two frame pairs: the control period.
@@ -59,17 +58,16 @@ fn setup_control(
     commands.insert_resource(Control {
         controller: JacobianController::new(robot, config, &vec![0.0; robot.joints.len()]),
         used: None,
-        seen_target: None,
         last: None,
-        period: clock.dt * clock.steps_per_capture as f64,
+        period: clock.capture_period(),
     });
 }
 
-/// Plans from a new estimate, if one came, then commands every joint along the reference for the
-/// next physics step.
+/// Plans from a new estimate, if one came, steering for where perception's track puts the target,
+/// then commands every joint along the reference for the next physics step.
 pub fn control_joints(
     clock: Res<SimClock>,
-    latest: Option<Res<LatestEstimate>>,
+    (latest, tracking): (Option<Res<LatestEstimate>>, Option<Res<TargetTracking>>),
     control: Option<ResMut<Control>>,
     mut joints: Query<(&RobotJoint, &mut JointCommand)>,
 ) {
@@ -77,25 +75,19 @@ pub fn control_joints(
         return;
     };
     let now = clock.time();
-    if let Some(latest) = latest {
-        if let Some((t, seen)) = &latest.target
-            && control.seen_target.is_none_or(|used| *t > used)
-        {
-            if let Some(measurement) = seen.measurement {
-                control
-                    .controller
-                    .observe_target_measurement(*t, measurement);
-            }
-            control.seen_target = Some(*t);
-        }
-        if let Some((t, estimate)) = &latest.estimate
-            && control.used.is_none_or(|used| *t > used)
-        {
-            let period = control.period;
-            let step = control.controller.plan(now, period, *t, &estimate.q);
-            control.used = Some(*t);
-            control.last = Some(step);
-        }
+    if let Some((t, estimate)) = latest.as_ref().and_then(|l| l.estimate.as_ref())
+        && control.used.is_none_or(|used| *t > used)
+    {
+        let period = control.period;
+        let target = tracking.map_or_else(TargetAhead::default, |tracking| TargetAhead {
+            now: tracking.track.predict(now),
+            next: tracking.track.predict(now + period),
+        });
+        let step = control
+            .controller
+            .plan(now, period, *t, &estimate.q, target);
+        control.used = Some(*t);
+        control.last = Some(step);
     }
     // The command is used by the next physics step, which ends one step from now.
     let at = now + clock.dt;

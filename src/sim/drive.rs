@@ -2,11 +2,12 @@
 
 use bevy::prelude::*;
 
-use super::arm::{DistractorBox, JointCommand, RobotJoint, TargetSphere};
-use super::frame::{robot_to_bevy_point, robot_to_bevy_transform};
-use super::{ActiveScenario, RobotModel, SimClock};
+use super::arm::{
+    DistractorBox, JointCommand, RobotJoint, TargetSphere, distractor_transform, target_translation,
+};
+use super::clock::SimClock;
+use super::model::{ActiveScenario, RobotModel};
 use crate::PipelineStage;
-use crate::scenario::TargetMotion;
 
 /// Adds the Drive stage's systems.
 pub struct DrivePlugin;
@@ -66,32 +67,4 @@ pub fn move_target(
     for mut transform in &mut distractor {
         *transform = distractor_transform(&model, motion, clock.time());
     }
-}
-
-/// A point given in the frame of the first joint (where the target's path is given), as a Bevy
-/// translation.
-fn reference_point_translation(model: &RobotModel, p: [f64; 3]) -> Vec3 {
-    let p = model.kinematics.reference_origin() + nalgebra::Vector3::from(p);
-    robot_to_bevy_point(&nalgebra::Point3::from(p))
-}
-
-/// Where the target is at time `t`, as a Bevy translation.
-pub fn target_translation(model: &RobotModel, motion: &TargetMotion, t: f64) -> Vec3 {
-    reference_point_translation(model, motion.position(t))
-}
-
-/// The distractor box's pose at time `t`: beside the target, turned a little about the vertical so
-/// that each camera sees two of its faces.
-pub fn distractor_transform(model: &RobotModel, motion: &TargetMotion, t: f64) -> Transform {
-    let yaw = nalgebra::UnitQuaternion::from_axis_angle(&nalgebra::Vector3::z_axis(), 0.3);
-    let rotation = robot_to_bevy_transform(&nalgebra::Isometry3::from_parts(
-        nalgebra::Translation3::identity(),
-        yaw,
-    ))
-    .rotation;
-    Transform::from_translation(reference_point_translation(
-        model,
-        motion.distractor_position(t),
-    ))
-    .with_rotation(rotation)
 }

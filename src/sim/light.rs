@@ -1,11 +1,38 @@
 //! The light: a sun (spawned with the scene) and an ambient light whose level ramps as a triangle
-//! wave between 0.1 and 0.7, by 0.001 per rendered frame (SPEC's deliberate disturbance).
+//! wave between 0.1 and 0.7, by 0.001 per rendered frame (the assignment's deliberate disturbance).
 
 use bevy::prelude::*;
 
-use super::ActiveScenario;
 use super::capture::{CaptureQueue, request_capture};
-use super::visuals::{SceneLight, apply_scene_light};
+use super::model::ActiveScenario;
+
+/// The light on the scene: a sun and an ambient level (the ambient ramp moves the latter).
+#[derive(Resource, Clone, Copy, Debug, PartialEq)]
+pub struct SceneLight {
+    /// Direction the sunlight travels, robot frame (unit).
+    pub sun_direction: [f64; 3],
+    /// Strength of the sun on a surface facing it.
+    pub sun: f64,
+    /// Ambient level (the ramp: 0.1 to 0.7).
+    pub ambient: f64,
+}
+
+impl Default for SceneLight {
+    fn default() -> Self {
+        // From high up and to one side, so that both cameras see shaded spheres.
+        let from = nalgebra::Vector3::new(20.0, 10.0, 40.0).normalize();
+        Self {
+            sun_direction: (-from).into(),
+            sun: 0.6,
+            ambient: steady_ambient_level(),
+        }
+    }
+}
+
+/// The system set in which the light changes for the frame about to render (`PostUpdate`):
+/// whatever relights the scene runs after it.
+#[derive(SystemSet, Debug, Clone, PartialEq, Eq, Hash)]
+pub struct LightChange;
 
 /// Lowest ambient level of the ramp.
 pub const AMBIENT_MIN: f64 = 0.1;
@@ -33,11 +60,9 @@ pub struct LightPlugin;
 
 impl Plugin for LightPlugin {
     fn build(&self, app: &mut App) {
-        app.add_systems(
+        app.init_resource::<SceneLight>().add_systems(
             PostUpdate,
-            ramp_ambient
-                .after(request_capture)
-                .before(apply_scene_light),
+            ramp_ambient.after(request_capture).in_set(LightChange),
         );
     }
 }

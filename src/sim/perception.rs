@@ -1,14 +1,14 @@
-//! The Segment and Estimate stages: blobs from each frame pair, then joint angles from the blobs.
-//! Thin glue around [`crate::vision::segment`] and [`crate::estimate`]; nothing here reads the
-//! physics state.
+//! The Segment and Estimate stages: blobs from each frame pair, then joint angles from the blobs,
+//! and the target located and tracked. Thin glue around [`crate::vision::segment`] and
+//! [`crate::estimate`]; nothing here reads the physics state.
 
 use bevy::prelude::*;
 
 use super::capture::{CameraRig, CurrentFrames};
-use super::record::RunRecord;
-use super::{ActiveScenario, RobotModel};
+use super::model::{ActiveScenario, RobotModel};
 use crate::PipelineStage;
 use crate::estimate::target::{MarkerScene, TargetLocator, TargetObservation};
+use crate::estimate::track::TargetTrack;
 use crate::estimate::{EstimatorConfig, JointEstimate, JointEstimator};
 use crate::scenario::TARGET_COLOUR;
 use crate::vision::segment::marker_palette;
@@ -31,6 +31,33 @@ pub struct Perception {
     pub estimator: JointEstimator,
     /// Finds the target sphere, when the scenario has one: its palette index and the locator.
     pub target: Option<(usize, TargetLocator)>,
+}
+
+/// The target's track, in scenarios with a target: fed by every sighting in the Estimate stage,
+/// which looks for pieces of a hidden target where it predicts it; the Control stage steers by
+/// its predictions.
+#[derive(Resource, Clone, Debug, Default)]
+pub struct TargetTracking {
+    /// The track.
+    pub track: TargetTrack,
+}
+
+/// What the Estimate stage made of one frame pair.
+#[derive(Clone, Debug)]
+pub struct PairEstimate {
+    /// Sim time of the frames.
+    pub time: f64,
+    /// The joints.
+    pub estimate: JointEstimate,
+    /// The target, in scenarios with one.
+    pub target: Option<TargetObservation>,
+}
+
+/// The frame pairs estimated in this step, oldest first (the Record stage files them).
+#[derive(Resource, Debug, Default)]
+pub struct EstimatedPairs {
+    /// Oldest first.
+    pub pairs: Vec<PairEstimate>,
 }
 
 /// One frame pair after segmentation.
@@ -71,6 +98,7 @@ impl Plugin for PerceptionPlugin {
     fn build(&self, app: &mut App) {
         app.init_resource::<SegmentedFrames>()
             .init_resource::<LatestEstimate>()
+            .init_resource::<EstimatedPairs>()
             .add_systems(PostStartup, setup_perception)
             .add_systems(
                 FixedUpdate,
@@ -114,6 +142,9 @@ fn setup_perception(
             TargetLocator::new(rig.calibrations.clone(), motion.radius),
         )
     });
+    if target.is_some() {
+        commands.insert_resource(TargetTracking::default());
+    }
     commands.insert_resource(Perception {
         segmenter: Segmenter::new(&palette, SegmentOptions::default()),
         estimator: JointEstimator::new(
@@ -169,43 +200,53 @@ pub fn segment_frames(
     }
 }
 
-/// The Estimate stage: joint angles (and the target) from each segmented pair, in time order; each
-/// result is filed with the record row of its frames' time.
+/// The Estimate stage: joint angles (and the target) from each segmented pair, in time order; the
+/// target's track takes each sighting.
 pub fn estimate_joints(
     segmented: Res<SegmentedFrames>,
     perception: Option<ResMut<Perception>>,
+    tracking: Option<ResMut<TargetTracking>>,
     mut latest: ResMut<LatestEstimate>,
-    mut record: ResMut<RunRecord>,
-    control: Option<Res<super::control::Control>>,
+    mut estimated: ResMut<EstimatedPairs>,
 ) {
+    estimated.pairs.clear();
     let Some(mut perception) = perception else {
         return;
     };
     let Perception {
         estimator, target, ..
     } = &mut *perception;
+    let mut tracking = tracking;
     for pair in &segmented.pairs {
         let estimate = estimator.estimate(&pair.blobs, &pair.regions);
-        let target = target.as_mut().map(|(colour, locator)| {
-            let regions: Vec<Vec<Region>> = pair
-                .regions
-                .iter()
-                .map(|camera| camera.get(*colour).cloned().unwrap_or_default())
-                .collect();
-            // Where the controller's track of the target puts it at these frames' time: the
-            // pieces of the target that show near there count, when it cannot be located whole.
-            let predicted = control
+        let target =
+            target
                 .as_ref()
-                .and_then(|c| c.controller.predicted_target(pair.time));
-            // The markers as estimated: the target hides behind the end effector's when the
-            // end effector is on it.
-            locator.locate(&regions, predicted, &MarkerScene::of(estimator, &estimate))
-        });
-        record.attach_estimate(pair.time, &estimate, target.as_ref());
-        latest.estimate = Some((pair.time, estimate));
+                .zip(tracking.as_deref_mut())
+                .map(|((colour, locator), tracking)| {
+                    let regions: Vec<Vec<Region>> = pair
+                        .regions
+                        .iter()
+                        .map(|camera| camera.get(*colour).cloned().unwrap_or_default())
+                        .collect();
+                    // The markers as estimated: the target hides behind the end effector's when the
+                    // end effector is on it. Where the track predicts it, pieces of it count.
+                    let markers = MarkerScene::of(estimator, &estimate);
+                    let seen = locator.locate(&regions, &tracking.track, pair.time, &markers);
+                    tracking
+                        .track
+                        .observe_sighting(pair.time, seen.position, seen.measurement);
+                    seen
+                });
+        latest.estimate = Some((pair.time, estimate.clone()));
         latest.processed += 1;
-        if let Some(target) = target {
-            latest.target = Some((pair.time, target));
+        if let Some(target) = &target {
+            latest.target = Some((pair.time, target.clone()));
         }
+        estimated.pairs.push(PairEstimate {
+            time: pair.time,
+            estimate,
+            target,
+        });
     }
 }

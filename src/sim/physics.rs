@@ -3,9 +3,9 @@
 use bevy::prelude::*;
 use bevy_rapier3d::prelude::*;
 
-use super::RobotModel;
 use super::arm::{JointCommand, JointState, RobotJoint};
 use super::frame::robot_to_bevy_vector;
+use super::model::RobotModel;
 use crate::PipelineStage;
 
 /// Standard gravity, in the robot frame (m/s^2).

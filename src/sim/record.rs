@@ -1,35 +1,18 @@
-//! The Record stage: one row per captured frame pair of everything a report needs.
+//! The Record stage: one row per captured frame pair of everything a report needs, and the
+//! estimates of each frame pair filed with the row of its frames' time.
 
 use bevy::prelude::*;
 
 use super::arm::{JointCommand, JointState, RobotJoint, TargetSphere};
+use super::clock::SimClock;
+use super::control::Control;
 use super::frame::bevy_to_robot_point;
-use super::{RobotModel, SimClock};
+use super::model::RobotModel;
+use super::perception::EstimatedPairs;
 use crate::PipelineStage;
-use crate::control::ControlStep;
 use crate::estimate::JointEstimate;
 use crate::estimate::target::TargetObservation;
-
-/// One recorded instant.
-#[derive(Clone, Debug, PartialEq)]
-pub struct RecordRow {
-    /// Sim time (s).
-    pub time: f64,
-    /// Commanded joint angles, in joint order (rad).
-    pub commanded: Vec<f64>,
-    /// True joint angles from physics, in joint order (rad). Ground truth.
-    pub truth: Vec<f64>,
-    /// End effector position from the true angles, robot frame (m). Ground truth.
-    pub end_effector: [f64; 3],
-    /// The target's true position, robot frame (m), if there is a target. Ground truth.
-    pub target: Option<[f64; 3]>,
-    /// What vision made of the frame pair captured at this instant, once it has been processed.
-    pub estimate: Option<JointEstimate>,
-    /// What vision made of the target in that frame pair, when there is a target.
-    pub target_seen: Option<TargetObservation>,
-    /// The controller's newest plan at this instant, in controlled scenarios.
-    pub control: Option<ControlStep>,
-}
+use crate::report::RecordRow;
 
 /// Every row recorded so far in this run.
 #[derive(Resource, Clone, Debug, Default)]
@@ -71,10 +54,20 @@ impl Plugin for RecordPlugin {
     fn build(&self, app: &mut App) {
         app.init_resource::<RunRecord>().add_systems(
             FixedUpdate,
-            record_row
-                .run_if(|clock: Res<SimClock>| clock.is_capture_step())
+            (
+                attach_estimates,
+                record_row.run_if(|clock: Res<SimClock>| clock.is_capture_step()),
+            )
+                .chain()
                 .in_set(PipelineStage::Record),
         );
+    }
+}
+
+/// Files the estimates of this step's frame pairs with the rows of their frames' time.
+pub fn attach_estimates(estimated: Option<Res<EstimatedPairs>>, mut record: ResMut<RunRecord>) {
+    for pair in estimated.iter().flat_map(|e| &e.pairs) {
+        record.attach_estimate(pair.time, &pair.estimate, pair.target.as_ref());
     }
 }
 
@@ -84,7 +77,7 @@ pub fn record_row(
     model: Res<RobotModel>,
     joints: Query<(&RobotJoint, &JointCommand, &JointState)>,
     target: Query<&Transform, With<TargetSphere>>,
-    control: Option<Res<super::control::Control>>,
+    control: Option<Res<Control>>,
     mut record: ResMut<RunRecord>,
 ) {
     let n = model.description.joints.len();

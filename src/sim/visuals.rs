@@ -8,34 +8,12 @@ use bevy::render::render_resource::{AsBindGroup, ShaderType};
 use bevy::shader::Shader;
 use bevy::shader::ShaderRef;
 
-use super::RobotModel;
 use super::arm::{DistractorBox, LinkBody, Marker, SpawnArm, TargetSphere};
 use super::frame::{robot_to_bevy_transform, robot_to_bevy_vector};
+use super::light::{LightChange, SceneLight};
+use super::model::{ActiveScenario, RobotModel};
 use crate::robot::description::Rgb;
 use crate::scenario::{DISTRACTOR_SIDE, TARGET_COLOUR};
-
-/// The light on the scene: a sun and an ambient level (the ambient ramp moves the latter).
-#[derive(Resource, Clone, Copy, Debug, PartialEq)]
-pub struct SceneLight {
-    /// Direction the sunlight travels, robot frame (unit).
-    pub sun_direction: [f64; 3],
-    /// Strength of the sun on a surface facing it.
-    pub sun: f64,
-    /// Ambient level (SPEC: 0.1 to 0.7).
-    pub ambient: f64,
-}
-
-impl Default for SceneLight {
-    fn default() -> Self {
-        // From high up and to one side, so that both cameras see shaded spheres.
-        let from = nalgebra::Vector3::new(20.0, 10.0, 40.0).normalize();
-        Self {
-            sun_direction: (-from).into(),
-            sun: 0.6,
-            ambient: crate::sim::light::steady_ambient_level(),
-        }
-    }
-}
 
 /// The uniform block of a [`LambertMaterial`].
 #[derive(Clone, Copy, Debug, PartialEq, ShaderType)]
@@ -85,7 +63,11 @@ impl Material for LambertMaterial {
     }
 }
 
-/// Gives every arm entity its mesh and material, and adds the ground.
+/// The sky: the colour every camera clears to, behind everything (segmentation takes it for
+/// background).
+pub const SKY: Color = Color::srgb(0.62, 0.72, 0.85);
+
+/// Gives every arm entity its mesh and material, adds the ground, and sets the sky.
 pub struct SceneVisualsPlugin;
 
 impl Plugin for SceneVisualsPlugin {
@@ -103,9 +85,10 @@ impl Plugin for SceneVisualsPlugin {
             )
             .expect("a uuid handle always inserts");
         app.add_plugins(MaterialPlugin::<LambertMaterial>::default())
+            .insert_resource(ClearColor(SKY))
             .init_resource::<SceneLight>()
             .add_systems(Startup, dress_scene.after(SpawnArm))
-            .add_systems(PostUpdate, apply_scene_light);
+            .add_systems(PostUpdate, apply_scene_light.after(LightChange));
     }
 }
 
@@ -129,7 +112,7 @@ pub fn dress_scene(
         Query<Entity, With<TargetSphere>>,
         Query<Entity, With<DistractorBox>>,
     ),
-    (scenario, light): (Res<super::ActiveScenario>, Res<SceneLight>),
+    (scenario, light): (Res<ActiveScenario>, Res<SceneLight>),
     (mut meshes, mut materials): (ResMut<Assets<Mesh>>, ResMut<Assets<LambertMaterial>>),
 ) {
     let robot = &model.description;

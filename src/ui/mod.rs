@@ -7,19 +7,17 @@ use bevy::input::mouse::{AccumulatedMouseMotion, AccumulatedMouseScroll};
 use bevy::prelude::*;
 
 use crate::PipelineStage;
+use crate::app::ArmsightPlugin;
 use crate::robot::RobotDescription;
 use crate::scenario::Scenario;
 use crate::sim::arm::{JointCommand, JointState, RobotJoint};
-use crate::sim::capture::CapturePlugin;
 #[cfg(not(target_arch = "wasm32"))]
 use crate::sim::capture::{CameraRig, CaptureCamera};
+use crate::sim::clock::SimClock;
 use crate::sim::frame::{robot_to_bevy_point, robot_to_bevy_vector};
-use crate::sim::light::LightPlugin;
-use crate::sim::perception::{LatestEstimate, PerceptionPlugin};
+use crate::sim::model::{ActiveScenario, RobotModel};
+use crate::sim::perception::LatestEstimate;
 use crate::sim::record::RunRecord;
-use crate::sim::visuals::SceneVisualsPlugin;
-use crate::sim::{ActiveScenario, RobotModel, SimClock, SimulationPlugin};
-use crate::vision::CameraSpec;
 
 /// An app with a window that runs `scenario` in real time.
 pub fn window_app(robot: RobotDescription, scenario: Scenario) -> App {
@@ -33,17 +31,7 @@ pub fn window_app(robot: RobotDescription, scenario: Scenario) -> App {
         }),
         ..default()
     }))
-    .insert_resource(ClearColor(Color::srgb(0.62, 0.72, 0.85)))
-    .add_plugins((
-        CapturePlugin {
-            specs: CameraSpec::spec_pair(scenario.capture_width, scenario.capture_height).to_vec(),
-        },
-        LightPlugin,
-        PerceptionPlugin,
-        SimulationPlugin { robot, scenario },
-        SceneVisualsPlugin,
-        ViewerPlugin,
-    ))
+    .add_plugins((ArmsightPlugin::new(robot, scenario), ViewerPlugin))
     // A window runs without end: keep the last minute of rows (at 30 frame pairs per second).
     .insert_resource(RunRecord {
         rows: Vec::new(),

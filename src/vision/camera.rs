@@ -32,7 +32,7 @@ pub struct CameraSpec {
 }
 
 impl CameraSpec {
-    /// The two cameras of SPEC: camera1 at (18, 0, 6) looking along -x, camera2 at (0, -18, 6)
+    /// The two cameras of the assignment (docs/robot.md): camera1 at (18, 0, 6) looking along -x, camera2 at (0, -18, 6)
     /// looking along +y; 80 degrees horizontal, up = +z, near 0.02, far 300; `width` x `height`.
     pub fn spec_pair(width: u32, height: u32) -> [CameraSpec; 2] {
         let camera = |name: &str, position: [f64; 3], look: [f64; 3]| CameraSpec {

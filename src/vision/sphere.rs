@@ -381,7 +381,7 @@ pub fn rim_image_centre(
     Some(camera.project_sphere(&x, radius)?.centre)
 }
 
-/// The two SPEC cameras' calibrations at 800 x 800, for tests.
+/// The two cameras' calibrations (docs/robot.md) at 800 x 800, for tests.
 #[cfg(test)]
 pub(crate) fn spec_cameras() -> Vec<CameraCalibration> {
     crate::vision::CameraSpec::spec_pair(800, 800)

@@ -1,4 +1,7 @@
 //! The target's track: where the target is now, from its sightings. Pure maths, no Bevy.
+//!
+//! Perception owns it: the Estimate stage feeds it every sighting and asks it where to look for
+//! pieces of a hidden target; the controller gets its predictions as inputs.
 
 use std::collections::VecDeque;
 
@@ -14,13 +17,13 @@ use crate::vision::sphere::SphereMeasurement;
 /// measures (a constant velocity, or the last position, when they are too few or too close in
 /// time), and extrapolates it.
 ///
-/// A target that moves periodically (each coordinate a sinusoid about an offset, as SPEC's does)
+/// A target that moves periodically (each coordinate a sinusoid about an offset, as the assignment's does)
 /// is followed further: per coordinate, a sinusoid of any period is fitted to the sightings of the
 /// last [`HISTORY_S`], and where it explains them to [`PERIODIC_MAX_RMS_M`] (over them all, and over
 /// the recent window) it predicts that coordinate, through gaps of any length. Where it does not
 /// (a target that moves otherwise, or too short a history), the local fit alone predicts.
 #[derive(Clone, Debug, Default)]
-pub(crate) struct TargetTrack {
+pub struct TargetTrack {
     /// (time, measurement) of the recent sightings, oldest first.
     seen: VecDeque<(f64, SphereMeasurement)>,
     /// The sightings of the last [`HISTORY_S`], one per [`HISTORY_STEP_S`] at most: time, centre
@@ -32,6 +35,8 @@ pub(crate) struct TargetTrack {
     fitted_at: Option<f64>,
     /// Per coordinate, the best weight it was measured with in the history, at that fit.
     strongest: Vector3<f64>,
+    /// Where the target was last located whole, whether or not the track took that sighting.
+    last_located: Option<Point3<f64>>,
 }
 
 /// One coordinate moving as `offset + a cos(omega t) + b sin(omega t)`.
@@ -114,8 +119,47 @@ fn is_whole(m: &SphereMeasurement) -> bool {
 }
 
 impl TargetTrack {
-    pub(crate) fn observe(&mut self, t: f64, m: SphereMeasurement) {
-        if self.seen.back().is_some_and(|(t0, _)| t <= *t0) {
+    /// Takes what vision made of the target in the frames of time `t`: where it was located
+    /// whole (kept as [`TargetTrack::last_located`]) and what the images measured of it.
+    pub fn observe_sighting(
+        &mut self,
+        t: f64,
+        position: Option<Point3<f64>>,
+        measurement: Option<SphereMeasurement>,
+    ) {
+        if position.is_some() {
+            self.last_located = position;
+        }
+        if let Some(m) = measurement {
+            self.observe(t, m);
+        }
+    }
+
+    /// Takes a target position seen whole in the frames of time `t` (every direction measured
+    /// alike).
+    pub fn observe_position(&mut self, t: f64, position: Point3<f64>) {
+        self.observe(
+            t,
+            SphereMeasurement {
+                centre: position,
+                information: nalgebra::Matrix3::identity(),
+            },
+        );
+    }
+
+    /// Where the target was last located whole, if ever: the size of its image there is the
+    /// best guess when the track has no prediction.
+    pub fn last_located(&self) -> Option<Point3<f64>> {
+        self.last_located
+    }
+
+    /// Takes what vision measured of the target in the frames of time `t`: some directions may be
+    /// measured much better than others (one camera alone hardly measures depth). Sightings that
+    /// are not finite, not newer than the last, or far from a recent prediction are left out.
+    pub fn observe(&mut self, t: f64, m: SphereMeasurement) {
+        let finite = m.centre.coords.iter().all(|c| c.is_finite())
+            && m.information.iter().all(|c| c.is_finite());
+        if !finite || self.seen.back().is_some_and(|(t0, _)| t <= *t0) {
             return;
         }
         // A sighting far from where a recent track puts the target is taken for something else
@@ -272,7 +316,7 @@ impl TargetTrack {
     /// Where the target is at time `t`: per coordinate, the periodic motion where it was fitted,
     /// corrected by the recent sightings' deviation from it; the local fit of the recent
     /// sightings for the others.
-    pub(crate) fn predict(&self, t: f64) -> Option<Point3<f64>> {
+    pub fn predict(&self, t: f64) -> Option<Point3<f64>> {
         let &(t_last, _) = self.seen.back()?;
         if t - t_last > PERIODIC_MAX_EXTRAPOLATION_S || self.periodic.iter().all(Option::is_none) {
             return self.predict_locally(t);
@@ -478,7 +522,7 @@ mod tests {
         }
     }
 
-    /// SPEC's target path (frame of the first joint).
+    /// the assignment's target path (frame of the first joint).
     fn spec_path(t: f64) -> Point3<f64> {
         use std::f64::consts::PI;
         Point3::new(

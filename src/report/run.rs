@@ -1,0 +1,121 @@
+//! A finished run's reports: its summary assembled from the rows, and every file written.
+
+use std::path::Path;
+
+use super::csv::{write_fk_table, write_timeseries};
+use super::error::ReportError;
+use super::markdown::write_summary_markdown;
+use super::plots::{write_joint_plots, write_tracking_plot};
+use super::record::RecordRow;
+use super::stats::{
+    SETTLE_S, TRACKING_SETTLE_S, command_tracking, detection_counts, estimate_errors,
+    estimated_frames, fk_check, mean_residual_px, reachable_rows, tracking,
+};
+use super::summary::{Summary, write_summary};
+use crate::robot::RobotDescription;
+use crate::scenario::JointSchedule;
+
+/// What the runner measured of a run beside its rows.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RunFacts {
+    /// The scenario's name.
+    pub scenario: String,
+    /// Sim seconds run.
+    pub sim_s: f64,
+    /// Wall-clock seconds the run took.
+    pub wall_s: f64,
+    /// Camera frame pairs captured.
+    pub captured_frames: u64,
+    /// Physics steps run.
+    pub physics_steps: u64,
+    /// Physics steps per sim second.
+    pub physics_hz: f64,
+}
+
+/// A run's rows with what is needed to read them: the input of every report.
+#[derive(Clone, Debug)]
+pub struct RunData<'a> {
+    /// The robot that ran.
+    pub robot: &'a RobotDescription,
+    /// The scenario's joint schedule (held poses, for the forward-kinematics check).
+    pub schedule: &'a JointSchedule,
+    /// The cameras' names, in rig order.
+    pub camera_names: &'a [String],
+    /// Per joint, whether vision estimated it.
+    pub estimated: &'a [bool],
+    /// The rows, in time order.
+    pub rows: &'a [RecordRow],
+    /// Per row, whether its target is within reach (with the scenario's frozen joints held).
+    pub reachable: Vec<bool>,
+}
+
+impl<'a> RunData<'a> {
+    /// The rows of a run with `frozen` joints held at 0; decides each row's reachability once.
+    pub fn new(
+        robot: &'a RobotDescription,
+        schedule: &'a JointSchedule,
+        frozen: &[bool],
+        camera_names: &'a [String],
+        estimated: &'a [bool],
+        rows: &'a [RecordRow],
+    ) -> Self {
+        Self {
+            reachable: reachable_rows(robot, frozen, rows),
+            robot,
+            schedule,
+            camera_names,
+            estimated,
+            rows,
+        }
+    }
+
+    /// The run's summary.
+    pub fn summary(&self, facts: RunFacts) -> Summary {
+        let RunFacts {
+            scenario,
+            sim_s,
+            wall_s,
+            captured_frames,
+            physics_steps,
+            physics_hz,
+        } = facts;
+        Summary {
+            scenario,
+            robot: self.robot.name.clone(),
+            sim_s,
+            wall_s,
+            captured_frames,
+            physics_steps,
+            physics_hz,
+            realtime_factor: if wall_s > 0.0 { sim_s / wall_s } else { 0.0 },
+            settle_s: SETTLE_S,
+            physics_tracking: command_tracking(self.robot, self.rows, SETTLE_S),
+            joints: estimate_errors(self.estimated, self.rows),
+            detections: detection_counts(self.robot, self.camera_names, self.rows),
+            estimated_frames: estimated_frames(self.rows),
+            mean_residual_px: mean_residual_px(self.rows),
+            tracking: tracking(self.rows, &self.reachable, TRACKING_SETTLE_S),
+            fk_check: fk_check(self.robot, self.schedule, self.rows),
+        }
+    }
+
+    /// Writes every report of the run into `dir`: `timeseries.csv`, `summary.json`, `summary.md`,
+    /// `fk_table.csv` (pose scenarios) and `plots/`.
+    pub fn write(&self, dir: &Path, summary: &Summary) -> Result<(), ReportError> {
+        if let Some(fk) = &summary.fk_check {
+            write_fk_table(&dir.join("fk_table.csv"), self.robot, fk)?;
+        }
+        let plots = dir.join("plots");
+        write_tracking_plot(&plots, self.robot, self.rows, &self.reachable)?;
+        write_timeseries(
+            &dir.join("timeseries.csv"),
+            self.robot,
+            self.camera_names,
+            self.rows,
+        )?;
+        write_summary(&dir.join("summary.json"), summary)?;
+        write_summary_markdown(&dir.join("summary.md"), summary)?;
+        write_joint_plots(&plots, self.robot, self.estimated, self.rows)?;
+        Ok(())
+    }
+}

@@ -1,0 +1,449 @@
+//! The figures of a run, from its rows: vision's errors, detections, physics against the
+//! commands, the closed loop's tracking and the forward-kinematics check.
+
+use std::collections::BTreeMap;
+
+use nalgebra::{Point3, Vector3};
+use serde::Serialize;
+
+use super::record::RecordRow;
+use crate::estimate::{Visibility, end_effector_from_images};
+use crate::robot::{Kinematics, RobotDescription, is_reachable};
+use crate::scenario::JointSchedule;
+
+/// How closely physics followed the commands for one joint, after the settling time.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct CommandTracking {
+    /// Root mean square of (true - commanded) (rad).
+    pub rms_err: f64,
+    /// Largest |true - commanded| (rad).
+    pub max_abs_err: f64,
+    /// Whether the true angle stayed within the joint's limits (with 1e-3 rad of solver slack).
+    pub within_limits: bool,
+}
+
+/// Vision's error on one joint, against physics truth, over the frames it estimated.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct EstimateError {
+    /// Mean |estimate - truth| (rad).
+    pub mean_abs_err: f64,
+    /// Root mean square error (rad).
+    pub rms_err: f64,
+    /// Largest |estimate - truth| (rad).
+    pub max_abs_err: f64,
+    /// Frames whose estimate is more than pi/2 from the truth: the estimate is on another branch
+    /// (the +-pi sign flips of the assignment's reports).
+    pub sign_flips: u64,
+    /// Frames estimated.
+    pub frames: u64,
+}
+
+/// How often one marker was missed by one camera.
+#[derive(Clone, Debug, PartialEq, Serialize, Default)]
+pub struct DetectionCount {
+    /// Frames in which the marker was hidden (no usable pixels).
+    pub missed: u64,
+    /// Frames in which it was partly hidden (its centroid not used).
+    pub partial: u64,
+}
+
+/// The cameras that saw none of the markers in any of the `frames` estimated frames (none when
+/// `frames` is 0): most likely the scene was never drawn, which every figure of the run would
+/// then reflect.
+pub fn blind_cameras(
+    detections: &BTreeMap<String, BTreeMap<String, DetectionCount>>,
+    frames: u64,
+) -> Vec<String> {
+    detections
+        .iter()
+        .filter(|(_, markers)| {
+            frames > 0 && !markers.is_empty() && markers.values().all(|d| d.missed >= frames)
+        })
+        .map(|(camera, _)| camera.clone())
+        .collect()
+}
+
+/// How closely the end effector followed the target, after a settling time. Distances are between
+/// the true end effector and the true target (m): the controller saw neither.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Tracking {
+    /// Seconds at the start left out.
+    pub settle_s: f64,
+    /// Rows after the settling time.
+    pub frames: u64,
+    /// Of those, rows whose target was within reach.
+    pub reachable_frames: u64,
+    /// RMS distance over all rows (m).
+    pub rms_m: f64,
+    /// RMS distance over the reachable rows (m): the controller's own error.
+    pub rms_reachable_m: f64,
+    /// Largest distance over all rows (m).
+    pub max_m: f64,
+    /// Largest distance over the reachable rows (m).
+    pub max_reachable_m: f64,
+    /// RMS distance between the target vision triangulated and the true target (m).
+    pub target_vision_rms_m: f64,
+    /// Rows in which vision located the target.
+    pub target_seen_frames: u64,
+    /// RMS change of the true joint-angle rate from one row to the next while the target is out
+    /// of reach (rad per row, squared differences): jitter while holding the closest pose.
+    pub hold_jitter_rad: f64,
+}
+
+/// Task 3.1's table: per held pose, the end effector from the images against `K(q)` of the
+/// estimate and of the truth.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct FkCheck {
+    /// Poses measured.
+    pub poses: u64,
+    /// Mean over the poses of |image end effector - K(q estimated)| (m).
+    pub mean_image_vs_fk_m: f64,
+    /// Largest of those (m).
+    pub max_image_vs_fk_m: f64,
+    /// Mean |image end effector - K(q true)| (m).
+    pub mean_image_vs_truth_m: f64,
+    /// Mean |K(q estimated) - K(q true)| (m).
+    pub mean_fk_vs_truth_m: f64,
+    /// The table, one row per pose (also in `fk_table.csv`).
+    #[serde(skip)]
+    pub rows: Vec<FkRow>,
+}
+
+/// One held pose of the forward-kinematics check, averaged over its settled frames. Positions are
+/// in the frame of the first joint (the assignment's frame of `K(q)`).
+#[derive(Clone, Debug, PartialEq)]
+pub struct FkRow {
+    /// Pose number, from 1.
+    pub pose: usize,
+    /// Frames averaged.
+    pub frames: u64,
+    /// True joint angles (rad).
+    pub q_true: Vec<f64>,
+    /// Estimated joint angles (rad).
+    pub q_est: Vec<f64>,
+    /// End effector from the images (m).
+    pub image: [f64; 3],
+    /// `K(q estimated)` (m).
+    pub fk_est: [f64; 3],
+    /// `K(q true)` (m).
+    pub fk_true: [f64; 3],
+}
+
+impl FkRow {
+    fn distance(a: &[f64; 3], b: &[f64; 3]) -> f64 {
+        (Vector3::from(*a) - Vector3::from(*b)).norm()
+    }
+
+    /// |image - K(q estimated)| (m).
+    pub fn image_vs_fk(&self) -> f64 {
+        Self::distance(&self.image, &self.fk_est)
+    }
+
+    /// |image - K(q true)| (m).
+    pub fn image_vs_truth(&self) -> f64 {
+        Self::distance(&self.image, &self.fk_true)
+    }
+
+    /// |K(q estimated) - K(q true)| (m).
+    pub fn fk_vs_truth(&self) -> f64 {
+        Self::distance(&self.fk_est, &self.fk_true)
+    }
+}
+
+/// Seconds a pose is held before the forward-kinematics check measures it.
+pub const FK_SETTLE_S: f64 = 2.0;
+/// Seconds at the start of a controlled run left out of the tracking statistics.
+pub const TRACKING_SETTLE_S: f64 = 5.0;
+
+/// Task 3.1's table from the rows of a pose-sequence run; `None` for other runs.
+pub fn fk_check(
+    robot: &RobotDescription,
+    schedule: &JointSchedule,
+    rows: &[RecordRow],
+) -> Option<FkCheck> {
+    let k = Kinematics::new(robot);
+    let origin = k.reference_origin();
+    let in_reference = |p: Point3<f64>| -> [f64; 3] { (p.coords - origin).into() };
+    let mut groups: BTreeMap<usize, Vec<(&RecordRow, Point3<f64>)>> = BTreeMap::new();
+    for row in rows {
+        let Some(pose) = schedule.settled_pose(row.time, FK_SETTLE_S) else {
+            continue;
+        };
+        let Some(e) = &row.estimate else { continue };
+        if let Some(image) = end_effector_from_images(&k, e) {
+            groups.entry(pose).or_default().push((row, image));
+        }
+    }
+    if groups.is_empty() {
+        return None;
+    }
+    let mean = |vs: &mut dyn Iterator<Item = Vec<f64>>| -> Vec<f64> {
+        let mut sum: Vec<f64> = Vec::new();
+        let mut n = 0.0;
+        for v in vs {
+            if sum.is_empty() {
+                sum = vec![0.0; v.len()];
+            }
+            sum.iter_mut().zip(&v).for_each(|(s, x)| *s += x);
+            n += 1.0;
+        }
+        sum.iter().map(|s| s / n).collect()
+    };
+    let table: Vec<FkRow> = groups
+        .iter()
+        .map(|(&pose, group)| {
+            let q_true = mean(&mut group.iter().map(|(r, _)| r.truth.clone()));
+            let q_est = mean(
+                &mut group
+                    .iter()
+                    .map(|(r, _)| r.estimate.as_ref().expect("grouped").q.clone()),
+            );
+            let image = mean(&mut group.iter().map(|(_, p)| p.coords.as_slice().to_vec()));
+            FkRow {
+                pose: pose + 1,
+                frames: group.len() as u64,
+                image: in_reference(Point3::new(image[0], image[1], image[2])),
+                fk_est: in_reference(k.end_effector(&q_est)),
+                fk_true: in_reference(k.end_effector(&q_true)),
+                q_true,
+                q_est,
+            }
+        })
+        .collect();
+    let n = table.len() as f64;
+    Some(FkCheck {
+        poses: table.len() as u64,
+        mean_image_vs_fk_m: table.iter().map(FkRow::image_vs_fk).sum::<f64>() / n,
+        max_image_vs_fk_m: table.iter().map(FkRow::image_vs_fk).fold(0.0, f64::max),
+        mean_image_vs_truth_m: table.iter().map(FkRow::image_vs_truth).sum::<f64>() / n,
+        mean_fk_vs_truth_m: table.iter().map(FkRow::fk_vs_truth).sum::<f64>() / n,
+        rows: table,
+    })
+}
+
+/// Per row, whether its target is within reach of the end effector with the `frozen` joints held
+/// at 0 (false for rows without a target): computed once, for the tracking figures and the plot.
+pub fn reachable_rows(robot: &RobotDescription, frozen: &[bool], rows: &[RecordRow]) -> Vec<bool> {
+    let k = Kinematics::new(robot);
+    rows.iter()
+        .map(|r| {
+            r.target
+                .is_some_and(|t| is_reachable(&k, &Point3::from(t), frozen))
+        })
+        .collect()
+}
+
+/// Tracking statistics of a controlled run, given per row whether its target is in reach;
+/// `None` when no row has a control step.
+pub fn tracking(rows: &[RecordRow], reachable: &[bool], settle_s: f64) -> Option<Tracking> {
+    if !rows.iter().any(|r| r.control.is_some()) {
+        return None;
+    }
+    let after: Vec<(&RecordRow, bool)> = rows
+        .iter()
+        .zip(reachable.iter().copied().chain(std::iter::repeat(false)))
+        .filter(|(r, _)| r.time >= settle_s && r.target.is_some())
+        .collect();
+    let mut all = Vec::new();
+    let mut reachable = Vec::new();
+    let mut vision = Vec::new();
+    let mut jitter = Vec::new();
+    let mut previous: Option<(&RecordRow, bool)> = None;
+    let mut before_previous: Option<&RecordRow> = None;
+    for &(row, reach) in &after {
+        let target = Point3::from(row.target.expect("filtered"));
+        let error = (Point3::from(row.end_effector) - target).norm();
+        all.push(error);
+        if reach {
+            reachable.push(error);
+        }
+        if let Some(seen) = row.target_seen.as_ref().and_then(|t| t.position) {
+            vision.push((seen - target).norm());
+        }
+        if let (Some((prev, prev_reach)), Some(before)) = (previous, before_previous)
+            && !reach
+            && !prev_reach
+        {
+            for i in 0..row.truth.len() {
+                jitter.push(row.truth[i] - 2.0 * prev.truth[i] + before.truth[i]);
+            }
+        }
+        before_previous = previous.map(|(p, _)| p);
+        previous = Some((row, reach));
+    }
+    // A fold from +0: `Sum` for f64 starts from -0, which an empty list printed as "-0.0".
+    let rms = |v: &[f64]| (v.iter().fold(0.0, |a, e| a + e * e) / v.len().max(1) as f64).sqrt();
+    let max = |v: &[f64]| v.iter().fold(0.0f64, |m, e| m.max(*e));
+    Some(Tracking {
+        settle_s,
+        frames: all.len() as u64,
+        reachable_frames: reachable.len() as u64,
+        rms_m: rms(&all),
+        rms_reachable_m: rms(&reachable),
+        max_m: max(&all),
+        max_reachable_m: max(&reachable),
+        target_vision_rms_m: rms(&vision),
+        target_seen_frames: vision.len() as u64,
+        hold_jitter_rad: rms(&jitter),
+    })
+}
+
+/// Short joint keys of the summary: `j1` for the first joint, and so on.
+pub fn joint_key(index: usize) -> String {
+    format!("j{}", index + 1)
+}
+
+/// Vision's error per estimated joint over the rows that have an estimate.
+pub fn estimate_errors(estimated: &[bool], rows: &[RecordRow]) -> BTreeMap<String, EstimateError> {
+    estimated
+        .iter()
+        .enumerate()
+        .filter(|(_, e)| **e)
+        .filter_map(|(i, _)| {
+            let errors: Vec<f64> = rows
+                .iter()
+                .filter_map(|r| r.estimate.as_ref().map(|e| e.q[i] - r.truth[i]))
+                .collect();
+            if errors.is_empty() {
+                return None;
+            }
+            let n = errors.len() as f64;
+            Some((
+                joint_key(i),
+                EstimateError {
+                    mean_abs_err: errors.iter().map(|e| e.abs()).sum::<f64>() / n,
+                    rms_err: (errors.iter().map(|e| e * e).sum::<f64>() / n).sqrt(),
+                    max_abs_err: errors.iter().fold(0.0, |m, e| m.max(e.abs())),
+                    sign_flips: errors
+                        .iter()
+                        .filter(|e| e.abs() > std::f64::consts::FRAC_PI_2)
+                        .count() as u64,
+                    frames: errors.len() as u64,
+                },
+            ))
+        })
+        .collect()
+}
+
+/// Rows that have a vision estimate.
+pub fn estimated_frames(rows: &[RecordRow]) -> u64 {
+    rows.iter().filter(|r| r.estimate.is_some()).count() as u64
+}
+
+/// Mean of the fits' RMS image residuals (px); 0 without estimates.
+pub fn mean_residual_px(rows: &[RecordRow]) -> f64 {
+    let fits: Vec<f64> = rows
+        .iter()
+        .filter_map(|r| r.estimate.as_ref().map(|e| e.residual_px))
+        .collect();
+    // From +0 (see `tracking`), so that no estimates give 0, not -0.
+    fits.iter().fold(0.0, |a, f| a + f) / fits.len().max(1) as f64
+}
+
+/// Detection failures per camera and marker.
+pub fn detection_counts(
+    robot: &RobotDescription,
+    camera_names: &[String],
+    rows: &[RecordRow],
+) -> BTreeMap<String, BTreeMap<String, DetectionCount>> {
+    let mut out: BTreeMap<String, BTreeMap<String, DetectionCount>> = BTreeMap::new();
+    for (c, camera) in camera_names.iter().enumerate() {
+        let per_marker = out.entry(camera.clone()).or_default();
+        for m in &robot.markers {
+            per_marker.entry(m.name.clone()).or_default();
+        }
+        for row in rows {
+            let Some(e) = &row.estimate else { continue };
+            for (m, d) in e.detections[c].iter().enumerate() {
+                let count = per_marker
+                    .get_mut(&robot.markers[m].name)
+                    .expect("every marker has an entry");
+                match d.visibility {
+                    Visibility::Hidden => count.missed += 1,
+                    Visibility::Partial => count.partial += 1,
+                    Visibility::Whole => {}
+                }
+            }
+        }
+    }
+    out
+}
+
+/// Seconds of settling left out of command-tracking statistics.
+pub const SETTLE_S: f64 = 1.0;
+
+/// Per-joint command tracking over the rows after `settle_s`.
+pub fn command_tracking(
+    robot: &RobotDescription,
+    rows: &[RecordRow],
+    settle_s: f64,
+) -> BTreeMap<String, CommandTracking> {
+    robot
+        .joints
+        .iter()
+        .enumerate()
+        .map(|(i, joint)| {
+            let mut sum = 0.0;
+            let mut max: f64 = 0.0;
+            let mut count = 0usize;
+            let mut within = true;
+            for row in rows {
+                let angle = row.truth[i];
+                within &= angle >= joint.limits.0 - 1e-3 && angle <= joint.limits.1 + 1e-3;
+                if row.time < settle_s {
+                    continue;
+                }
+                let e = angle - row.commanded[i];
+                sum += e * e;
+                max = max.max(e.abs());
+                count += 1;
+            }
+            let rms = if count > 0 {
+                (sum / count as f64).sqrt()
+            } else {
+                0.0
+            };
+            (
+                joint.name.clone(),
+                CommandTracking {
+                    rms_err: rms,
+                    max_abs_err: max,
+                    within_limits: within,
+                },
+            )
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn no_rows_give_a_plus_zero_mean_not_minus_zero() {
+        // `Sum` for f64 starts from -0.0, which the summary printed as "-0.0".
+        assert_eq!(mean_residual_px(&[]).to_bits(), 0.0f64.to_bits());
+    }
+
+    #[test]
+    fn a_camera_that_missed_every_marker_in_every_frame_is_blind() {
+        let count = |missed| DetectionCount { missed, partial: 0 };
+        let camera = |missed: [u64; 2]| -> BTreeMap<String, DetectionCount> {
+            [
+                ("green".to_string(), count(missed[0])),
+                ("red".to_string(), count(missed[1])),
+            ]
+            .into_iter()
+            .collect()
+        };
+        let detections: BTreeMap<String, BTreeMap<String, DetectionCount>> = [
+            ("camera1".to_string(), camera([10, 10])),
+            ("camera2".to_string(), camera([10, 9])),
+        ]
+        .into_iter()
+        .collect();
+        assert_eq!(blind_cameras(&detections, 10), vec!["camera1".to_string()]);
+        assert!(blind_cameras(&detections, 11).is_empty());
+        assert!(blind_cameras(&detections, 0).is_empty());
+    }
+}

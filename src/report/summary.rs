@@ -1,0 +1,59 @@
+//! The summary of a run (`summary.json`): its figures under stable key names.
+
+use std::collections::BTreeMap;
+
+use serde::Serialize;
+
+use super::stats::{CommandTracking, DetectionCount, EstimateError, FkCheck, Tracking};
+
+/// The summary of a run, written as `summary.json`. Other tools read these key names: keep them.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Summary {
+    /// The scenario's name.
+    pub scenario: String,
+    /// The robot's name.
+    pub robot: String,
+    /// Sim seconds run.
+    pub sim_s: f64,
+    /// Wall-clock seconds the run took.
+    pub wall_s: f64,
+    /// Camera frame pairs captured.
+    pub captured_frames: u64,
+    /// Physics steps run.
+    pub physics_steps: u64,
+    /// Physics steps per sim second.
+    pub physics_hz: f64,
+    /// Sim seconds per wall second.
+    pub realtime_factor: f64,
+    /// Seconds at the start left out of `physics_tracking`.
+    pub settle_s: f64,
+    /// Per joint, how closely physics followed the commands (scenario-driven runs).
+    pub physics_tracking: BTreeMap<String, CommandTracking>,
+    /// Per estimated joint (`j1` to `j4`), vision's error against physics truth.
+    pub joints: BTreeMap<String, EstimateError>,
+    /// Per camera, per marker: detection failures.
+    pub detections: BTreeMap<String, BTreeMap<String, DetectionCount>>,
+    /// Frame pairs estimated.
+    pub estimated_frames: u64,
+    /// Mean RMS image residual of the fits (px).
+    pub mean_residual_px: f64,
+    /// Closed-loop tracking of the target (controlled scenarios only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub tracking: Option<Tracking>,
+    /// The forward-kinematics check of held poses (pose-sequence scenarios only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub fk_check: Option<FkCheck>,
+}
+
+/// Writes `summary.json`.
+#[cfg(not(target_arch = "wasm32"))]
+pub fn write_summary(
+    path: &std::path::Path,
+    summary: &Summary,
+) -> Result<(), super::error::ReportError> {
+    let text = serde_json::to_string_pretty(summary).expect("a summary always serialises");
+    std::fs::write(path, text + "\n").map_err(|source| super::error::ReportError::Io {
+        file: path.to_path_buf(),
+        source,
+    })
+}

@@ -1,0 +1,52 @@
+//! Sim time, and the one rule for when the cameras capture.
+
+use bevy::prelude::*;
+
+/// Sim time, counted in fixed physics steps so that it is exact and the same on every run.
+#[derive(Resource, Clone, Copy, Debug, PartialEq)]
+pub struct SimClock {
+    /// Physics steps completed.
+    pub step: u64,
+    /// Length of one step (s).
+    pub dt: f64,
+    /// Steps between two captured frame pairs.
+    pub steps_per_capture: u64,
+}
+
+impl SimClock {
+    /// A clock at step 0.
+    pub fn new(dt: f64, steps_per_capture: u64) -> Self {
+        Self {
+            step: 0,
+            dt,
+            steps_per_capture: steps_per_capture.max(1),
+        }
+    }
+
+    /// Sim time (s) at the end of the current step.
+    pub fn time(&self) -> f64 {
+        self.step as f64 * self.dt
+    }
+
+    /// Whether the current step ends on a capture instant: a row is recorded and, once the update
+    /// has done its physics steps, a frame pair is rendered of that instant.
+    pub fn is_capture_step(&self) -> bool {
+        self.step.is_multiple_of(self.steps_per_capture)
+    }
+
+    /// Whether the next step ends on a capture instant.
+    pub fn next_is_capture_step(&self) -> bool {
+        (self.step + 1).is_multiple_of(self.steps_per_capture)
+    }
+
+    /// The number of capture instants passed so far: the capture period the clock is in. The
+    /// cameras render whenever it has grown since their last frame pair.
+    pub fn capture_index(&self) -> u64 {
+        self.step / self.steps_per_capture
+    }
+
+    /// Seconds between two capture instants: the frame pair period, the control period.
+    pub fn capture_period(&self) -> f64 {
+        self.dt * self.steps_per_capture as f64
+    }
+}
