@@ -12,7 +12,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::data_file::{DataFileError, parse_ron, read_text};
 
-/// The robot description shipped with the project (SPEC's `ivr2021`), embedded so that the core path
+/// The robot description shipped with the project (the assignment's `ivr2021`), embedded so that the core path
 /// needs no file system (the browser build has none).
 pub const DEFAULT_ROBOT_RON: &str = include_str!("../../assets/robots/ivr2021.ron");
 
@@ -180,7 +180,7 @@ impl RobotDescription {
         Self::parse(&read_text(path)?, path)
     }
 
-    /// The robot shipped with the project (SPEC's `ivr2021`).
+    /// The robot shipped with the project (the assignment's `ivr2021`).
     pub fn default_robot() -> Self {
         Self::parse(DEFAULT_ROBOT_RON, Path::new(DEFAULT_ROBOT_NAME))
             .expect("the embedded default robot description is valid (checked by tests)")

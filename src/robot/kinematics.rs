@@ -178,7 +178,7 @@ impl Kinematics {
             .map(|(i, _)| i)
     }
 
-    /// World position of the first joint: the origin of the frame that SPEC's `K(q)` and the target
+    /// World position of the first joint: the origin of the frame that the assignment's `K(q)` and the target
     /// trajectory are written in (the first joint is mounted on the fixed root, so this is constant).
     pub fn reference_origin(&self) -> Vector3<f64> {
         match self.joints.first() {
@@ -664,7 +664,7 @@ mod tests {
         Kinematics::new(&RobotDescription::default_robot())
     }
 
-    /// SPEC's closed form `K(q)` in the frame of joint1.
+    /// the assignment's closed form `K(q)` in the frame of joint1.
     fn spec_k(q: &[f64]) -> Vector3<f64> {
         let rz =
             |a: f64| Matrix3::new(a.cos(), -a.sin(), 0.0, a.sin(), a.cos(), 0.0, 0.0, 0.0, 1.0);
