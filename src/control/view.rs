@@ -10,11 +10,11 @@ const OUTLINE_POINTS: usize = 32;
 /// A point of the outline counts as clear once every body of the arm is about this far (m) from
 /// its line of sight: vision needs a pixel or two of background beside the outline (a pixel is
 /// about 3 cm at the target from 18 m).
-const CLEARANCE_M: f64 = 0.03;
+pub const CLEARANCE_M: f64 = 0.03;
 /// A camera that sees this fraction of the target's outline sees enough of it: the end
 /// effector's own marker covers about half of it whatever the pose, and the arm is not moved for
 /// a view that is already good.
-const ENOUGH_OUTLINE: f64 = 0.2;
+pub const ENOUGH_OUTLINE: f64 = 0.2;
 
 /// The cameras that watch the target, and the target's size.
 #[derive(Clone, Debug, PartialEq)]

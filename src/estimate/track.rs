@@ -56,9 +56,9 @@ impl Periodic {
 }
 
 /// Sightings kept for the periodic fit (s).
-const HISTORY_S: f64 = 120.0;
+pub const HISTORY_S: f64 = 120.0;
 /// At most one sighting per this long goes into the periodic fit's history (s).
-const HISTORY_STEP_S: f64 = 0.1;
+pub const HISTORY_STEP_S: f64 = 0.1;
 /// The periodic motion is fitted again this often (s).
 const REFIT_S: f64 = 1.0;
 /// The history must span this long for a periodic fit (s).
@@ -69,7 +69,7 @@ const PERIODIC_MIN_PERIOD_S: f64 = 4.0;
 const PERIODIC_GRID: usize = 200;
 /// A periodic fit counts only where its weighted RMS residual is below this (m), over the whole
 /// history and over the recent window: vision locates the target to about 5 mm.
-const PERIODIC_MAX_RMS_M: f64 = 0.015;
+pub const PERIODIC_MAX_RMS_M: f64 = 0.015;
 /// A sighting measures a coordinate well, for the periodic fit's check, with at least this fraction
 /// of the best weight of that coordinate in the history.
 const STRONG_WEIGHT: f64 = 0.1;
@@ -87,7 +87,7 @@ const GATE_M: f64 = 0.4;
 /// See [`GATE_M`] (s).
 const GATE_WINDOW_S: f64 = 1.0;
 /// Sightings kept for the fit (s before the newest).
-const TRACK_WINDOW_S: f64 = 1.5;
+pub const TRACK_WINDOW_S: f64 = 1.5;
 /// Sightings kept for the fit at least, however old (half a second of sightings at 30 Hz).
 const TRACK_MIN_KEPT: usize = 15;
 /// Sightings that measure every direction (both cameras) kept at least, with all those after
