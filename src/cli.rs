@@ -7,8 +7,9 @@ use clap::{Parser, Subcommand};
 
 use armsight::headless::{self, RunOptions};
 use armsight::report;
-use armsight::robot::{IkOptions, Kinematics};
+use armsight::robot::{Kinematics, REACH_TOLERANCE_M, Reach};
 use armsight::scenario::{DEFAULT_SCENARIO, Scenario};
+use armsight::sweep::SweepOptions;
 
 /// A robot-vision simulator: a 4-joint arm, two cameras, segmentation, triangulation, joint
 /// estimation and Jacobian IK.
@@ -56,8 +57,44 @@ enum Command {
         #[arg(long, value_name = "N")]
         save_frames: Option<u64>,
     },
+    /// Draw random scenarios (joint sines within the limits, held poses, target paths of every
+    /// kind) from a seed, run each headless, and write DIR/sweep.csv (a row of figures per
+    /// scenario), DIR/sweep.md (median, 95th percentile and worst of each) and each run in
+    /// DIR/runs/NNNN/.
+    Sweep {
+        /// Scenarios in the whole sweep.
+        #[arg(long)]
+        count: usize,
+        /// Seed of the draw: the same seed draws the same scenarios everywhere.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Sim seconds of each scenario.
+        #[arg(long, default_value_t = 30.0, allow_hyphen_values = true)]
+        duration: f64,
+        /// Run only part I of N (I from 0): the scenarios whose index modulo N is I.
+        #[arg(long, value_name = "I/N", default_value = "0/1")]
+        shard: armsight::sweep::Shard,
+        /// Output folder.
+        #[arg(long, default_value = "out/sweep")]
+        out: PathBuf,
+        /// A robot description file instead of the built-in ivr2021.
+        #[arg(long)]
+        robot: Option<PathBuf>,
+        /// Print no line per scenario.
+        #[arg(long)]
+        quiet: bool,
+    },
+    /// Join the sweep.csv of several shards (their folders) into one sweep.csv and sweep.md.
+    SweepMerge {
+        /// The shards' folders (or their sweep.csv files).
+        #[arg(required = true)]
+        inputs: Vec<PathBuf>,
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Forward kinematics: the end effector and every marker centre at these joint angles (rad),
-    /// in the frame of joint1 (the assignment's frame of K(q)).
+    /// in the frame of joint1 (the frame of K(q) in docs/robot.md).
     #[command(allow_negative_numbers = true)]
     Fk {
         /// One angle per joint (rad).
@@ -66,16 +103,24 @@ enum Command {
         /// A robot description file instead of the built-in ivr2021.
         #[arg(long)]
         robot: Option<PathBuf>,
+        /// Positions in the world frame (as timeseries.csv writes them) instead of joint1's.
+        #[arg(long)]
+        world: bool,
         /// Print JSON.
         #[arg(long)]
         json: bool,
     },
-    /// Inverse kinematics: joint angles that put the end effector at X Y Z (frame of joint1).
+    /// Inverse kinematics: joint angles that put the end effector at X Y Z (frame of joint1), or
+    /// the closest pose within the limits when no pose reaches it (found from starts all over the
+    /// joint ranges, as the reports judge reach).
     #[command(allow_negative_numbers = true)]
     Ik {
         /// Target x, y, z (m), frame of joint1.
         #[arg(num_args = 3, required = true)]
         target: Vec<f64>,
+        /// X Y Z in the world frame (as timeseries.csv writes positions) instead of joint1's.
+        #[arg(long)]
+        world: bool,
         /// Joints held at 0, by name (`joint2`) or short name (`j2`); repeatable.
         #[arg(long)]
         freeze: Vec<String>,
@@ -90,7 +135,18 @@ enum Command {
 
 pub fn main() -> ExitCode {
     explain_missing_adapter();
-    let cli = Cli::parse();
+    let cli = match Cli::try_parse() {
+        Ok(cli) => cli,
+        Err(e) if !e.use_stderr() => e.exit(),
+        // One line: what clap found wrong; `armsight --help` has the rest.
+        Err(e) => {
+            let text = e.to_string();
+            let first = text.lines().next().unwrap_or("bad arguments");
+            let reason = first.strip_prefix("error: ").unwrap_or(first);
+            eprintln!("armsight: error: {reason} (see armsight --help)");
+            return ExitCode::from(2);
+        }
+    };
     let result = match cli.command.unwrap_or(Command::View {
         scenario: DEFAULT_SCENARIO.into(),
         robot: None,
@@ -115,13 +171,37 @@ pub fn main() -> ExitCode {
             capture: !no_capture,
             save_frames,
         }),
-        Command::Fk { q, robot, json } => fk(&q, robot, json),
+        Command::Sweep {
+            count,
+            seed,
+            duration,
+            shard,
+            out,
+            robot,
+            quiet,
+        } => sweep(SweepOptions {
+            count,
+            seed,
+            duration,
+            shard,
+            out,
+            robot,
+            progress: !quiet,
+        }),
+        Command::SweepMerge { inputs, out } => sweep_merge(&inputs, &out),
+        Command::Fk {
+            q,
+            robot,
+            world,
+            json,
+        } => fk(&q, robot, world, json),
         Command::Ik {
             target,
+            world,
             freeze,
             robot,
             json,
-        } => ik(&target, &freeze, robot, json),
+        } => ik(&target, world, &freeze, robot, json),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -149,15 +229,19 @@ fn view(scenario: &str, robot: Option<PathBuf>) -> Result<(), String> {
     Ok(())
 }
 
-fn run(options: RunOptions) -> Result<(), String> {
-    // Mesa's Vulkan device-select layer looks for a Wayland compositor and, finding none, prints
-    // "XDG_RUNTIME_DIR is invalid" twice; a headless run has no display to pick a device for.
+/// Mesa's Vulkan device-select layer looks for a Wayland compositor and, finding none, prints
+/// "XDG_RUNTIME_DIR is invalid" twice; a headless run has no display to pick a device for.
+fn no_device_select() {
     if std::env::var_os("NODEVICE_SELECT").is_none()
         && std::env::var_os("WAYLAND_DISPLAY").is_none()
     {
-        // SAFETY: no other thread runs yet (the app is built below).
+        // SAFETY: called before any app is built, while no other thread runs.
         unsafe { std::env::set_var("NODEVICE_SELECT", "1") };
     }
+}
+
+fn run(options: RunOptions) -> Result<(), String> {
+    no_device_select();
     let summary = headless::run(&options).map_err(|e| e.to_string())?;
     println!(
         "{}: {:.1} sim s in {:.1} wall s ({:.1}x real time), {} physics steps",
@@ -202,7 +286,34 @@ fn run(options: RunOptions) -> Result<(), String> {
     Ok(())
 }
 
-fn fk(q: &[f64], robot: Option<PathBuf>, json: bool) -> Result<(), String> {
+/// Largest coordinate or angle the command line takes (m or rad): beyond it no figure means much,
+/// and squares overflow.
+const LARGEST_INPUT: f64 = 1e6;
+
+fn sweep(options: SweepOptions) -> Result<(), String> {
+    no_device_select();
+    let rows = armsight::sweep::run(&options).map_err(|e| e.to_string())?;
+    println!(
+        "sweep: {} scenarios; wrote {} and {}",
+        rows.len(),
+        options.out.join("sweep.csv").display(),
+        options.out.join("sweep.md").display()
+    );
+    Ok(())
+}
+
+fn sweep_merge(inputs: &[PathBuf], out: &std::path::Path) -> Result<(), String> {
+    let rows = armsight::sweep::merge(inputs, out).map_err(|e| e.to_string())?;
+    println!(
+        "sweep-merge: {} scenarios from {} inputs; wrote {}",
+        rows.len(),
+        inputs.len(),
+        out.join("sweep.csv").display()
+    );
+    Ok(())
+}
+
+fn fk(q: &[f64], robot: Option<PathBuf>, world: bool, json: bool) -> Result<(), String> {
     let robot = headless::load_robot(robot.as_deref()).map_err(|e| e.to_string())?;
     let k = Kinematics::new(&robot);
     if q.len() != k.joint_count() {
@@ -214,10 +325,17 @@ fn fk(q: &[f64], robot: Option<PathBuf>, json: bool) -> Result<(), String> {
             q.len()
         ));
     }
-    if q.iter().any(|a| !a.is_finite()) {
-        return Err("every angle must be a finite number".into());
+    if q.iter()
+        .any(|a| !(a.is_finite() && a.abs() <= LARGEST_INPUT))
+    {
+        return Err(format!(
+            "every angle must be a finite number of at most {LARGEST_INPUT} rad"
+        ));
     }
-    let origin = k.reference_origin();
+    let origin = match world {
+        true => nalgebra::Vector3::zeros(),
+        false => k.reference_origin(),
+    };
     let ee = k.end_effector(q).coords - origin;
     let markers: Vec<(String, [f64; 3])> = robot
         .markers
@@ -243,11 +361,22 @@ fn fk(q: &[f64], robot: Option<PathBuf>, json: bool) -> Result<(), String> {
     Ok(())
 }
 
-fn ik(target: &[f64], freeze: &[String], robot: Option<PathBuf>, json: bool) -> Result<(), String> {
+fn ik(
+    target: &[f64],
+    world: bool,
+    freeze: &[String],
+    robot: Option<PathBuf>,
+    json: bool,
+) -> Result<(), String> {
     let robot = headless::load_robot(robot.as_deref()).map_err(|e| e.to_string())?;
     let k = Kinematics::new(&robot);
-    if target.iter().any(|a| !a.is_finite()) {
-        return Err("the target must be three finite numbers".into());
+    if target
+        .iter()
+        .any(|a| !(a.is_finite() && a.abs() <= LARGEST_INPUT))
+    {
+        return Err(format!(
+            "the target must be three finite numbers of at most {LARGEST_INPUT} m"
+        ));
     }
     let mut frozen = Vec::new();
     for name in freeze {
@@ -268,20 +397,22 @@ fn ik(target: &[f64], freeze: &[String], robot: Option<PathBuf>, json: bool) -> 
             })?;
         frozen.push(index);
     }
-    let goal = nalgebra::Point3::from(
-        nalgebra::Vector3::new(target[0], target[1], target[2]) + k.reference_origin(),
-    );
-    let options = IkOptions {
-        frozen,
-        ..IkOptions::default()
+    let origin = match world {
+        true => nalgebra::Vector3::zeros(),
+        false => k.reference_origin(),
     };
-    let solution = k.solve_ik(&goal, &vec![0.0; k.joint_count()], &options);
+    let goal =
+        nalgebra::Point3::from(nalgebra::Vector3::new(target[0], target[1], target[2]) + origin);
+    let flags: Vec<bool> = (0..k.joint_count()).map(|i| frozen.contains(&i)).collect();
+    let solution = Reach::new(&k, &flags).closest(&goal, Some(&vec![0.0; k.joint_count()]));
+    let reachable = solution.residual <= REACH_TOLERANCE_M;
     if json {
         println!(
             "{}",
             serde_json::json!({
                 "q": solution.q,
                 "converged": solution.converged,
+                "reachable": reachable,
                 "residual_m": solution.residual,
                 "iterations": solution.iterations,
             })
@@ -293,7 +424,7 @@ fn ik(target: &[f64], freeze: &[String], robot: Option<PathBuf>, json: bool) -> 
             "converged: {} (residual {:.3e} m, {} iterations)",
             solution.converged, solution.residual, solution.iterations
         );
-        if !solution.converged {
+        if !reachable {
             println!(
                 "the target is out of reach: this is the closest pose within the joint limits"
             );

@@ -16,7 +16,7 @@ use bevy::winit::WinitPlugin;
 use crate::app::{ArmsightPlugin, Stages};
 use crate::report::{ReportError, RunData, RunFacts, Summary};
 use crate::robot::{DescriptionError, RobotDescription};
-use crate::scenario::{Scenario, ScenarioError};
+use crate::scenario::{MAX_DURATION_S, Scenario, ScenarioError};
 use crate::sim::capture::{CameraRig, CaptureQueue, CpuFrame, CurrentFrames};
 use crate::sim::clock::SimClock;
 use crate::sim::model::{ActiveScenario, RobotModel};
@@ -53,9 +53,12 @@ pub enum RunError {
     /// The scenario is unusable.
     #[error(transparent)]
     Scenario(#[from] ScenarioError),
-    /// The duration given is not a positive number of seconds.
-    #[error("--duration must be a positive number of seconds, got {0}")]
+    /// The duration given is not a positive number of seconds, at most [`MAX_DURATION_S`].
+    #[error("--duration must be a positive number of seconds, at most {MAX_DURATION_S:e}, got {0}")]
     Duration(f64),
+    /// Frames saved every 0 frame pairs.
+    #[error("--save-frames must be at least 1 (every N-th frame pair), got 0")]
+    SaveEvery,
     /// The output folder could not be made.
     #[error("{dir}: cannot create the output folder: {source}")]
     OutDir {
@@ -128,6 +131,9 @@ pub fn capture_only_app(robot: RobotDescription, scenario: Scenario) -> App {
     headless_app(robot, scenario, Stages::Capture, false)
 }
 
+/// Whether an app of this process has set up Bevy's log (it can only be once).
+static LOG_SET: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+
 /// Bevy's log in headless runs: warnings, less the ones a headless run on a software renderer
 /// expects (the renderer's "software rendering is slow", and bevy_time's warning about the render
 /// world's clock, which the main-world-only updates of [`step`] leave unsent). `RUST_LOG`
@@ -143,39 +149,43 @@ pub fn headless_app(
     verbose: bool,
 ) -> App {
     let step = Duration::from_secs_f64(scenario.timestep());
+    // Bevy's log is set up once per process: later apps (a sweep runs many) leave it be.
+    let log_set = LOG_SET.swap(true, std::sync::atomic::Ordering::SeqCst);
     let filter = match verbose {
         true => format!("{},bevy_time=error", bevy::log::DEFAULT_FILTER),
         false => QUIET_LOG.to_string(),
     };
+    let mut plugins = DefaultPlugins
+        .set(WindowPlugin {
+            primary_window: None,
+            exit_condition: ExitCondition::DontExit,
+            ..default()
+        })
+        .set(RenderPlugin {
+            // Every pipeline is ready for the first frame: no blank first frames.
+            synchronous_pipeline_compilation: true,
+            ..default()
+        })
+        .set(bevy::log::LogPlugin {
+            filter,
+            fmt_layer: plain_log_lines,
+            ..default()
+        })
+        .disable::<WinitPlugin>()
+        // Rendering on its own thread breaks when some updates run the main world alone
+        // (frames come back blank); `step` relies on that, and gains more from it.
+        .disable::<PipelinedRenderingPlugin>();
+    if log_set {
+        plugins = plugins.disable::<bevy::log::LogPlugin>();
+    }
     let mut app = App::new();
-    app.add_plugins(
-        DefaultPlugins
-            .set(WindowPlugin {
-                primary_window: None,
-                exit_condition: ExitCondition::DontExit,
-                ..default()
-            })
-            .set(RenderPlugin {
-                // Every pipeline is ready for the first frame: no blank first frames.
-                synchronous_pipeline_compilation: true,
-                ..default()
-            })
-            .set(bevy::log::LogPlugin {
-                filter,
-                fmt_layer: plain_log_lines,
-                ..default()
-            })
-            .disable::<WinitPlugin>()
-            // Rendering on its own thread breaks when some updates run the main world alone
-            // (frames come back blank); `step` relies on that, and gains more from it.
-            .disable::<PipelinedRenderingPlugin>(),
-    )
-    .add_plugins(ArmsightPlugin {
-        robot,
-        scenario,
-        stages,
-    })
-    .insert_resource(TimeUpdateStrategy::ManualDuration(step));
+    app.add_plugins(plugins)
+        .add_plugins(ArmsightPlugin {
+            robot,
+            scenario,
+            stages,
+        })
+        .insert_resource(TimeUpdateStrategy::ManualDuration(step));
     ready(app)
 }
 
@@ -196,6 +206,7 @@ fn plain_log_lines(_: &mut App) -> Option<bevy::log::BoxedFmtLayer> {
 /// with every camera off). Nothing of ours changes an asset in those steps, and Bevy's own loads
 /// that the scene needs are done before them, so the render world misses no asset event it needs.
 pub fn step(app: &mut App) {
+    wait_for_due_frames(app);
     let clock = *app.world().resource::<SimClock>();
     let renders = app.world().contains_resource::<CaptureQueue>();
     if renders && clock.step > 0 && !clock.next_is_capture_step() && render_settled(app) {
@@ -204,6 +215,33 @@ pub fn step(app: &mut App) {
         app.update();
     }
 }
+
+/// Renders without advancing sim time until every frame pair due at the next step's Capture stage
+/// has come back (see [`SimClock::handover_step`]): on a busy machine a readback can take longer
+/// than its two capture periods, and the pipeline must not run on without it.
+fn wait_for_due_frames(app: &mut App) {
+    let clock = *app.world().resource::<SimClock>();
+    let missing = |app: &App| {
+        app.world()
+            .get_resource::<CaptureQueue>()
+            .is_some_and(|q| q.missing_by(&clock, clock.step + 1))
+    };
+    if !missing(app) {
+        return;
+    }
+    let step = Duration::from_secs_f64(clock.dt);
+    app.insert_resource(TimeUpdateStrategy::ManualDuration(Duration::ZERO));
+    for _ in 0..MAX_WAIT_UPDATES {
+        app.update();
+        if !missing(app) {
+            break;
+        }
+    }
+    app.insert_resource(TimeUpdateStrategy::ManualDuration(step));
+}
+
+/// Updates [`wait_for_due_frames`] renders at most before it gives up on a frame pair.
+const MAX_WAIT_UPDATES: usize = 1000;
 
 /// Whether a frame pair has come back and the render world has built every pipeline it was asked
 /// for. Until then every update is a full one: Bevy loads its shader libraries in the background,
@@ -298,8 +336,11 @@ pub fn run(options: &RunOptions) -> Result<Summary, RunError> {
     let robot = load_robot(options.robot.as_deref())?;
     let scenario = Scenario::resolve(&options.scenario, &robot)?;
     let duration = options.duration.unwrap_or(scenario.duration);
-    if !(duration.is_finite() && duration > 0.0) {
+    if !(duration.is_finite() && duration > 0.0 && duration <= MAX_DURATION_S) {
         return Err(RunError::Duration(duration));
+    }
+    if options.save_frames == Some(0) {
+        return Err(RunError::SaveEvery);
     }
     std::fs::create_dir_all(&options.out).map_err(|source| RunError::OutDir {
         dir: options.out.clone(),

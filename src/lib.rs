@@ -13,12 +13,12 @@ pub mod scenario;
 pub mod sim;
 pub mod vision;
 
-#[cfg(test)]
-mod test_rng;
-
 #[cfg(not(target_arch = "wasm32"))]
 pub mod headless;
 pub mod report;
+pub mod rng;
+#[cfg(not(target_arch = "wasm32"))]
+pub mod sweep;
 pub mod ui;
 
 use bevy::prelude::*;

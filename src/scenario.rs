@@ -33,6 +33,13 @@ pub const BUILT_IN: &[(&str, &str)] = &[
     ),
 ];
 
+/// The longest scenario (sim s): about four months of sim time.
+pub const MAX_DURATION_S: f64 = 1e7;
+/// The fastest physics (steps per sim second).
+pub const MAX_PHYSICS_HZ: f64 = 10_000.0;
+/// How far the target may go from joint1, and its largest radius (m): far beyond the cameras.
+pub const MAX_TARGET_M: f64 = 1000.0;
+
 /// The scenario the window opens with.
 pub const DEFAULT_SCENARIO: &str = "all4";
 
@@ -55,64 +62,236 @@ pub enum Signal {
         #[serde(default)]
         offset: f64,
     },
+    /// A sum of sines about `offset`: `offset + sum of amplitude * sin(2 pi t / period + phase)`.
+    Sines {
+        /// The sines.
+        terms: Vec<SineTerm>,
+        /// Centre value.
+        #[serde(default)]
+        offset: f64,
+    },
+    /// A triangle wave shaped like the sine of the same parameters: from `offset` up to
+    /// `offset + amplitude` in a quarter period, down to `offset - amplitude`, and back, at the
+    /// constant speed `4 amplitude / period`.
+    Triangle {
+        /// Peak deviation from `offset`.
+        amplitude: f64,
+        /// Period (s), positive.
+        period: f64,
+        /// Phase (rad) at t = 0, as the sine's.
+        #[serde(default)]
+        phase: f64,
+        /// Centre value.
+        #[serde(default)]
+        offset: f64,
+    },
+    /// Waypoints `(time, value)` joined smoothly: a piecewise cubic that passes through each,
+    /// never overshoots between two (monotone, as SciPy's PCHIP), starts and ends at zero speed,
+    /// and holds the first value before the first time and the last after the last.
+    Waypoints(Vec<(f64, f64)>),
+}
+
+/// One term of [`Signal::Sines`].
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SineTerm {
+    /// Peak deviation.
+    pub amplitude: f64,
+    /// Period (s), positive.
+    pub period: f64,
+    /// Phase (rad) at t = 0.
+    #[serde(default)]
+    pub phase: f64,
+}
+
+/// The triangle wave of unit amplitude with the sine's phase: `(2 / pi) asin(sin x)`, and its
+/// slope in x.
+fn triangle(x: f64) -> (f64, f64) {
+    let value = std::f64::consts::FRAC_2_PI * x.sin().asin();
+    let slope =
+        std::f64::consts::FRAC_2_PI * x.cos().signum() * f64::from(u8::from(x.cos() != 0.0));
+    (value, slope)
+}
+
+/// The slopes at the waypoints of a monotone piecewise cubic through them (zero at both ends):
+/// a weighted harmonic mean of the neighbouring secants, zero where the data turn (Fritsch and
+/// Butland's rule).
+fn waypoint_slopes(points: &[(f64, f64)]) -> Vec<f64> {
+    let n = points.len();
+    let mut slopes = vec![0.0; n];
+    for k in 1..n.saturating_sub(1) {
+        let (h0, h1) = (points[k].0 - points[k - 1].0, points[k + 1].0 - points[k].0);
+        let d0 = (points[k].1 - points[k - 1].1) / h0;
+        let d1 = (points[k + 1].1 - points[k].1) / h1;
+        if d0 * d1 > 0.0 {
+            let (w1, w2) = (2.0 * h1 + h0, h1 + 2.0 * h0);
+            slopes[k] = (w1 + w2) / (w1 / d0 + w2 / d1);
+        }
+    }
+    slopes
+}
+
+/// The value and rate at `t` of the cubic through `points` with `slopes` (see
+/// [`Signal::Waypoints`]).
+fn waypoints_at(points: &[(f64, f64)], slopes: &[f64], t: f64) -> (f64, f64) {
+    let (Some(first), Some(last)) = (points.first(), points.last()) else {
+        return (0.0, 0.0);
+    };
+    if t <= first.0 {
+        return (first.1, 0.0);
+    }
+    if t >= last.0 {
+        return (last.1, 0.0);
+    }
+    let k = points
+        .partition_point(|p| p.0 <= t)
+        .clamp(1, points.len() - 1)
+        - 1;
+    let ((t0, y0), (t1, y1)) = (points[k], points[k + 1]);
+    let h = t1 - t0;
+    let s = (t - t0) / h;
+    let (m0, m1) = (slopes[k] * h, slopes[k + 1] * h);
+    // Cubic Hermite basis in s, and its derivative.
+    let (s2, s3) = (s * s, s * s * s);
+    let value = (2.0 * s3 - 3.0 * s2 + 1.0) * y0
+        + (s3 - 2.0 * s2 + s) * m0
+        + (-2.0 * s3 + 3.0 * s2) * y1
+        + (s3 - s2) * m1;
+    let rate = ((6.0 * s2 - 6.0 * s) * y0
+        + (3.0 * s2 - 4.0 * s + 1.0) * m0
+        + (-6.0 * s2 + 6.0 * s) * y1
+        + (3.0 * s2 - 2.0 * s) * m1)
+        / h;
+    (value, rate)
 }
 
 impl Signal {
     /// The value at time `t` (s).
     pub fn value(&self, t: f64) -> f64 {
-        match *self {
-            Signal::Constant(v) => v,
-            Signal::Sine {
-                amplitude,
-                period,
-                phase,
-                offset,
-            } => offset + amplitude * (TAU * t / period + phase).sin(),
-        }
+        self.value_and_rate(t).0
     }
 
     /// The time derivative at `t`.
     pub fn rate(&self, t: f64) -> f64 {
-        match *self {
-            Signal::Constant(_) => 0.0,
-            Signal::Sine {
-                amplitude,
-                period,
-                phase,
-                ..
-            } => amplitude * TAU / period * (TAU * t / period + phase).cos(),
-        }
+        self.value_and_rate(t).1
     }
 
-    /// The smallest and largest value the signal takes.
-    pub fn range(&self) -> (f64, f64) {
-        match *self {
-            Signal::Constant(v) => (v, v),
-            Signal::Sine {
-                amplitude, offset, ..
-            } => (offset - amplitude.abs(), offset + amplitude.abs()),
-        }
-    }
-
-    fn check(&self, field: &str) -> Result<(), (String, String)> {
-        let finite = match *self {
-            Signal::Constant(v) => v.is_finite(),
-            Signal::Sine {
+    /// The value and the time derivative at `t`.
+    pub fn value_and_rate(&self, t: f64) -> (f64, f64) {
+        match self {
+            Signal::Constant(v) => (*v, 0.0),
+            &Signal::Sine {
                 amplitude,
                 period,
                 phase,
                 offset,
             } => {
-                if !(period.is_finite() && period > 0.0) {
-                    return Err((
-                        format!("{field}.period"),
-                        format!("must be positive, got {period}"),
-                    ));
-                }
-                amplitude.is_finite() && phase.is_finite() && offset.is_finite()
+                let x = TAU * t / period + phase;
+                (
+                    offset + amplitude * x.sin(),
+                    amplitude * TAU / period * x.cos(),
+                )
+            }
+            Signal::Sines { terms, offset } => terms.iter().fold((*offset, 0.0), |(v, r), term| {
+                let x = TAU * t / term.period + term.phase;
+                (
+                    v + term.amplitude * x.sin(),
+                    r + term.amplitude * TAU / term.period * x.cos(),
+                )
+            }),
+            &Signal::Triangle {
+                amplitude,
+                period,
+                phase,
+                offset,
+            } => {
+                let (value, slope) = triangle(TAU * t / period + phase);
+                (offset + amplitude * value, amplitude * slope * TAU / period)
+            }
+            Signal::Waypoints(points) => waypoints_at(points, &waypoint_slopes(points), t),
+        }
+    }
+
+    /// The smallest and largest value the signal can take (for a sum of sines, its offset give
+    /// or take the sum of the amplitudes).
+    pub fn range(&self) -> (f64, f64) {
+        match self {
+            Signal::Constant(v) => (*v, *v),
+            &Signal::Sine {
+                amplitude, offset, ..
+            }
+            | &Signal::Triangle {
+                amplitude, offset, ..
+            } => (offset - amplitude.abs(), offset + amplitude.abs()),
+            Signal::Sines { terms, offset } => {
+                let spread: f64 = terms.iter().map(|t| t.amplitude.abs()).sum();
+                (offset - spread, offset + spread)
+            }
+            Signal::Waypoints(points) => points
+                .iter()
+                .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), (_, v)| {
+                    (lo.min(*v), hi.max(*v))
+                }),
+        }
+    }
+
+    fn check(&self, field: &str) -> Result<(), (String, String)> {
+        let finite = |values: &[f64]| values.iter().all(|v| v.is_finite());
+        let period = |period: f64, field: String| {
+            if period.is_finite() && period > 0.0 {
+                Ok(())
+            } else {
+                Err((field, format!("must be positive, got {period}")))
             }
         };
-        if finite {
+        let ok = match self {
+            Signal::Constant(v) => finite(&[*v]),
+            &Signal::Sine {
+                amplitude,
+                period: p,
+                phase,
+                offset,
+            }
+            | &Signal::Triangle {
+                amplitude,
+                period: p,
+                phase,
+                offset,
+            } => {
+                period(p, format!("{field}.period"))?;
+                finite(&[amplitude, phase, offset])
+            }
+            Signal::Sines { terms, offset } => {
+                if terms.is_empty() {
+                    return Err((format!("{field}.terms"), "needs at least one sine".into()));
+                }
+                for (i, term) in terms.iter().enumerate() {
+                    period(term.period, format!("{field}.terms[{i}].period"))?;
+                    if !finite(&[term.amplitude, term.phase]) {
+                        return Err((
+                            format!("{field}.terms[{i}]"),
+                            "every number must be finite".into(),
+                        ));
+                    }
+                }
+                finite(&[*offset])
+            }
+            Signal::Waypoints(points) => {
+                if points.is_empty() {
+                    return Err((field.into(), "needs at least one waypoint".into()));
+                }
+                for (i, pair) in points.windows(2).enumerate() {
+                    if pair[1].0.partial_cmp(&pair[0].0) != Some(std::cmp::Ordering::Greater) {
+                        return Err((
+                            format!("{field}[{}]", i + 1),
+                            format!("times must increase: {} after {}", pair[1].0, pair[0].0),
+                        ));
+                    }
+                }
+                points.iter().all(|(t, v)| finite(&[*t, *v]))
+            }
+        };
+        if ok {
             Ok(())
         } else {
             Err((field.into(), "every number must be finite".into()))
@@ -310,6 +489,14 @@ impl Scenario {
         positive(self.duration, "duration")?;
         positive(self.physics_hz, "physics_hz")?;
         positive(self.capture_hz, "capture_hz")?;
+        for (value, most, field) in [
+            (self.duration, MAX_DURATION_S, "duration"),
+            (self.physics_hz, MAX_PHYSICS_HZ, "physics_hz"),
+        ] {
+            if value > most {
+                return Err((field.into(), format!("must be at most {most}, got {value}")));
+            }
+        }
         for (size, field) in [
             (self.capture_width, "capture_width"),
             (self.capture_height, "capture_height"),
@@ -406,9 +593,28 @@ impl Scenario {
         }
         if let Some(target) = &self.target {
             positive(target.radius, "target.radius")?;
-            target.x.check("target.x")?;
-            target.y.check("target.y")?;
-            target.z.check("target.z")?;
+            if target.radius > MAX_TARGET_M {
+                return Err((
+                    "target.radius".into(),
+                    format!("must be at most {MAX_TARGET_M} m, got {}", target.radius),
+                ));
+            }
+            for (signal, field) in [
+                (&target.x, "target.x"),
+                (&target.y, "target.y"),
+                (&target.z, "target.z"),
+            ] {
+                signal.check(field)?;
+                let (lo, hi) = signal.range();
+                if lo < -MAX_TARGET_M || hi > MAX_TARGET_M {
+                    return Err((
+                        field.into(),
+                        format!(
+                            "the target must stay within {MAX_TARGET_M} m of joint1, goes to [{lo}, {hi}]"
+                        ),
+                    ));
+                }
+            }
         }
         for (i, name) in self.estimate.iter().enumerate() {
             joint(name, format!("estimate[{i}]"))?;
@@ -599,6 +805,130 @@ mod tests {
         let h = 1e-6;
         let numeric = (s.value(2.0 + h) - s.value(2.0 - h)) / (2.0 * h);
         approx::assert_abs_diff_eq!(s.rate(2.0), numeric, epsilon = 1e-8);
+    }
+
+    /// The numeric derivative of `s` at `t`.
+    fn numeric_rate(s: &Signal, t: f64) -> f64 {
+        let h = 1e-6;
+        (s.value(t + h) - s.value(t - h)) / (2.0 * h)
+    }
+
+    #[test]
+    fn a_sum_of_sines_is_the_sum_and_its_rate_the_derivative() {
+        let s = Signal::Sines {
+            terms: vec![
+                SineTerm {
+                    amplitude: 0.5,
+                    period: 7.0,
+                    phase: 0.3,
+                },
+                SineTerm {
+                    amplitude: -0.2,
+                    period: 2.5,
+                    phase: 0.0,
+                },
+            ],
+            offset: 0.1,
+        };
+        for t in [0.0, 1.3, 4.7, 11.0] {
+            let expected = 0.1 + 0.5 * (TAU * t / 7.0 + 0.3).sin() - 0.2 * (TAU * t / 2.5).sin();
+            approx::assert_abs_diff_eq!(s.value(t), expected, epsilon = 1e-12);
+            approx::assert_abs_diff_eq!(s.rate(t), numeric_rate(&s, t), epsilon = 1e-7);
+        }
+        assert_eq!(s.range(), (0.1 - 0.7, 0.1 + 0.7));
+    }
+
+    #[test]
+    fn a_triangle_wave_climbs_and_falls_at_a_constant_speed() {
+        let s = Signal::Triangle {
+            amplitude: 2.0,
+            period: 8.0,
+            phase: 0.0,
+            offset: 1.0,
+        };
+        // Like the sine: offset at 0, peak at a quarter period, trough at three quarters.
+        for (t, v) in [
+            (0.0, 1.0),
+            (2.0, 3.0),
+            (4.0, 1.0),
+            (6.0, -1.0),
+            (8.0, 1.0),
+            (1.0, 2.0),
+        ] {
+            approx::assert_abs_diff_eq!(s.value(t), v, epsilon = 1e-12);
+        }
+        // 4 amplitude / period, up then down.
+        approx::assert_abs_diff_eq!(s.rate(0.5), 1.0, epsilon = 1e-12);
+        approx::assert_abs_diff_eq!(s.rate(3.0), -1.0, epsilon = 1e-12);
+        approx::assert_abs_diff_eq!(s.rate(7.5), 1.0, epsilon = 1e-12);
+        for t in [0.3, 2.9, 5.1, 6.6] {
+            approx::assert_abs_diff_eq!(s.rate(t), numeric_rate(&s, t), epsilon = 1e-6);
+        }
+        assert_eq!(s.range(), (-1.0, 3.0));
+    }
+
+    #[test]
+    fn waypoints_are_joined_smoothly_without_overshoot() {
+        let points = vec![(1.0, 0.0), (2.0, 1.0), (4.0, 1.5), (5.0, -0.5), (7.0, -0.5)];
+        let s = Signal::Waypoints(points.clone());
+        for &(t, v) in &points {
+            approx::assert_abs_diff_eq!(s.value(t), v, epsilon = 1e-12);
+        }
+        // Held before and after, at zero speed; zero speed at a turn and on a flat stretch.
+        assert_eq!((s.value(0.0), s.rate(0.0)), (0.0, 0.0));
+        assert_eq!((s.value(9.0), s.rate(9.0)), (-0.5, 0.0));
+        approx::assert_abs_diff_eq!(s.rate(4.0), 0.0, epsilon = 1e-12);
+        approx::assert_abs_diff_eq!(s.rate(1.0 + 1e-9), 0.0, epsilon = 1e-6);
+        for k in 0..600 {
+            let t = 1.0 + k as f64 * 0.01;
+            // The rate is the derivative, continuous across the waypoints.
+            approx::assert_abs_diff_eq!(s.rate(t), numeric_rate(&s, t), epsilon = 1e-5);
+            // Never outside the two waypoints it lies between (monotone pieces).
+            let i = points
+                .partition_point(|p| p.0 <= t)
+                .clamp(1, points.len() - 1);
+            let (a, b) = (points[i - 1].1, points[i].1);
+            let v = s.value(t);
+            assert!(v >= a.min(b) - 1e-12 && v <= a.max(b) + 1e-12, "{t}: {v}");
+        }
+        assert_eq!(s.range(), (-0.5, 1.5));
+    }
+
+    #[test]
+    fn new_signal_kinds_parse_and_bad_ones_give_clear_errors() {
+        let r = robot();
+        let ok = r#"(name: "x", duration: 1.0, joints: Signals({
+            "joint1": Sines(terms: [(amplitude: 0.5, period: 3.0), (amplitude: 0.2, period: 1.0, phase: 1.0)]),
+            "joint3": Triangle(amplitude: 0.7, period: 4.0),
+            "joint4": Waypoints([(0.0, 0.0), (1.0, 0.5), (3.0, -0.2)]),
+        }))"#;
+        Scenario::parse(ok, Path::new("x.ron"), &r).unwrap();
+        for (text, field) in [
+            (r#"Waypoints([(1.0, 0.0), (1.0, 0.5)])"#, "joints.joint3[1]"),
+            (r#"Waypoints([])"#, "joints.joint3"),
+            (r#"Sines(terms: [])"#, "joints.joint3.terms"),
+            (
+                r#"Sines(terms: [(amplitude: 0.1, period: -2.0)])"#,
+                "joints.joint3.terms[0].period",
+            ),
+            (
+                r#"Triangle(amplitude: 0.5, period: 0.0)"#,
+                "joints.joint3.period",
+            ),
+            (r#"Triangle(amplitude: 2.0, period: 3.0)"#, "joints.joint3"),
+            (
+                r#"Sines(terms: [(amplitude: 1.0, period: 2.0), (amplitude: 1.0, period: 3.0)])"#,
+                "joints.joint3",
+            ),
+            (r#"Waypoints([(0.0, 0.0), (1.0, 2.0)])"#, "joints.joint3"),
+        ] {
+            let scenario =
+                format!(r#"(name: "x", duration: 1.0, joints: Signals({{"joint3": {text}}}))"#);
+            let err = Scenario::parse(&scenario, Path::new("x.ron"), &r)
+                .unwrap_err()
+                .to_string();
+            assert!(err.contains(&format!("`{field}`")), "{text}: {err}");
+        }
     }
 
     #[test]

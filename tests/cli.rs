@@ -16,6 +16,30 @@ fn temp_dir(name: &str) -> std::path::PathBuf {
 }
 
 #[test]
+fn two_runs_of_the_closed_loop_are_identical_byte_for_byte() {
+    // The controller plans whenever a frame pair is handed on, which is at a fixed number of
+    // steps after its instant however busy the machine is: the same numbers every run.
+    let runs: Vec<String> = (0..2)
+        .map(|i| {
+            let out = temp_dir(&format!("repeat{i}"));
+            let o = armsight(&[
+                "run",
+                "ik-follow",
+                "--duration",
+                "2",
+                "--quiet",
+                "--out",
+                out.to_str().unwrap(),
+            ]);
+            assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+            std::fs::read_to_string(out.join("timeseries.csv")).unwrap()
+        })
+        .collect();
+    assert_eq!(runs[0].lines().count(), 61);
+    assert!(runs[0] == runs[1], "two runs of ik-follow differ");
+}
+
+#[test]
 fn run_writes_timeseries_and_summary() {
     let out = temp_dir("run");
     let o = armsight(&[
@@ -88,58 +112,230 @@ fn fails_with(args: &[&str], needle: &str) {
     assert!(!stderr.contains("panicked"), "{args:?} panicked: {stderr}");
 }
 
+/// One bad input: what to run (`{scenario}` and `{robot}` stand for files holding
+/// `scenario_text` and `robot_text`), and a piece of the one-line error that must name what is
+/// wrong.
+struct BadInput {
+    args: &'static [&'static str],
+    scenario_text: Option<&'static str>,
+    robot_text: Option<(&'static str, &'static str)>,
+    says: &'static str,
+}
+
+const fn bad(args: &'static [&'static str], says: &'static str) -> BadInput {
+    BadInput {
+        args,
+        scenario_text: None,
+        robot_text: None,
+        says,
+    }
+}
+
+const fn bad_scenario(text: &'static str, says: &'static str) -> BadInput {
+    BadInput {
+        args: &["run", "{scenario}", "--duration", "0.1", "--quiet"],
+        scenario_text: Some(text),
+        robot_text: None,
+        says,
+    }
+}
+
+/// A robot file: the built-in one with `from` replaced by `to`.
+const fn bad_robot(from: &'static str, to: &'static str, says: &'static str) -> BadInput {
+    BadInput {
+        args: &["fk", "0", "0", "0", "0", "--robot", "{robot}"],
+        scenario_text: None,
+        robot_text: Some((from, to)),
+        says,
+    }
+}
+
+const BAD_INPUTS: &[BadInput] = &[
+    // Scenario files.
+    bad_scenario(
+        r#"(name: "x", duration: 1.0, joints: Signals({}), speed: 2.0)"#,
+        "speed",
+    ),
+    bad_scenario(r#"(name: "x", joints: Signals({}))"#, "duration"),
+    bad_scenario(
+        r#"(name: "x", duration: -1.0, joints: Signals({}))"#,
+        "`duration`",
+    ),
+    bad_scenario(
+        r#"(name: "x", duration: NaN, joints: Signals({}))"#,
+        "`duration`",
+    ),
+    bad_scenario(
+        r#"(name: "x", duration: 1e308, joints: Signals({}))"#,
+        "`duration`",
+    ),
+    bad_scenario(
+        r#"(name: "x", duration: 1.0, physics_hz: 0.0, joints: Signals({}))"#,
+        "`physics_hz`",
+    ),
+    bad_scenario(
+        r#"(name: "x", duration: 1.0, physics_hz: 1e9, joints: Signals({}))"#,
+        "`physics_hz`",
+    ),
+    bad_scenario(
+        r#"(name: "x", duration: 1.0, capture_hz: 500.0, joints: Signals({}))"#,
+        "`capture_hz`",
+    ),
+    bad_scenario(
+        r#"(name: "x", duration: 1.0, capture_width: 8, joints: Signals({}))"#,
+        "`capture_width`",
+    ),
+    bad_scenario(
+        r#"(name: "x", duration: 1.0, joints: Signals({"joint9": Constant(0.0)}))"#,
+        "joint9",
+    ),
+    bad_scenario(
+        r#"(name: "x", duration: 1.0, joints: Signals({"joint2": Sine(amplitude: 2.0, period: 3.0)}))"#,
+        "limits",
+    ),
+    bad_scenario(
+        r#"(name: "x", duration: 1.0, joints: Signals({"joint2": Sine(amplitude: 1.0, period: 0.0)}))"#,
+        "`joints.joint2.period`",
+    ),
+    bad_scenario(
+        r#"(name: "x", duration: 1.0, joints: Signals({"joint3": Waypoints([(1.0, 0.0), (0.5, 0.2)])}))"#,
+        "`joints.joint3[1]`",
+    ),
+    bad_scenario(
+        r#"(name: "x", duration: 1.0, joints: Signals({"joint1": Constant(inf)}))"#,
+        "`joints.joint1`",
+    ),
+    bad_scenario(
+        r#"(name: "x", duration: 1.0, joints: Poses([]))"#,
+        "`joints`",
+    ),
+    bad_scenario(
+        r#"(name: "x", duration: 1.0, joints: Poses([(q: {"joint1": 1.0}, hold: -1.0)]))"#,
+        "`joints[0].hold`",
+    ),
+    bad_scenario(
+        r#"(name: "x", duration: 1.0, joints: Follow(frozen: ["joint2"]))"#,
+        "`target`",
+    ),
+    bad_scenario(
+        r#"(name: "x", duration: 1.0, joints: Signals({}), target: Some((radius: -0.2, x: Constant(1.0), y: Constant(1.0), z: Constant(5.0))))"#,
+        "`target.radius`",
+    ),
+    bad_scenario(
+        r#"(name: "x", duration: 1.0, joints: Signals({}), target: Some((radius: 0.2, x: Sine(amplitude: 1e308, period: 2.0), y: Constant(1.0), z: Constant(5.0))))"#,
+        "`target.x`",
+    ),
+    bad_scenario(
+        r#"(name: "x", duration: 1.0, joints: Signals({}), estimate: ["elbow"])"#,
+        "`estimate[0]`",
+    ),
+    bad_scenario("this is not a scenario", "1:"),
+    // Robot files.
+    bad_robot("radius: 0.7", "radius: -0.7", "markers[0].radius"),
+    bad_robot("length: 3.2", "length: 1e308", "length"),
+    bad_robot(
+        "limits: (-1.5707963267948966, 1.5707963267948966), effort: 1000.0, velocity: 5.0),\n        (name: \"joint3\"",
+        "limits: (1.0, -1.0), effort: 1000.0, velocity: 5.0),\n        (name: \"joint3\"",
+        "limits",
+    ),
+    bad_robot("axis: (0.0, 0.0, 1.0)", "axis: (0.0, 0.0, 2.0)", "axis"),
+    bad_robot("frame: \"link0\"", "frame: \"link9\"", "link9"),
+    bad_robot(
+        "mass: 5.0",
+        "mass: 5.0, colour2: (1.0, 1.0, 1.0)",
+        "colour2",
+    ),
+    // The command line.
+    bad(
+        &["run", "no-such-scenario"],
+        "no scenario `no-such-scenario`",
+    ),
+    bad(&["run", "vision1", "--duration", "-3"], "--duration"),
+    bad(&["run", "vision1", "--duration", "nan"], "--duration"),
+    bad(&["run", "vision1", "--duration", "1e308"], "--duration"),
+    bad(&["run", "vision1", "--save-frames", "0"], "--save-frames"),
+    bad(
+        &["run", "vision1", "--robot", "/no/such/robot.ron"],
+        "/no/such/robot.ron",
+    ),
+    bad(&["run", "ik-follow", "--no-capture"], "--no-capture"),
+    bad(&["run", "vision1", "--speed", "2"], "--speed"),
+    bad(&["fk", "1", "2", "3"], "has 4 joints"),
+    bad(&["fk", "1e308", "0", "0", "0", "--json"], "at most"),
+    bad(&["fk", "nan", "0", "0", "0", "--json"], "finite"),
+    bad(&["ik", "1", "2"], "3 values"),
+    bad(&["ik", "nan", "0", "0", "--json"], "finite"),
+    bad(&["ik", "1e308", "1e308", "1e308", "--json"], "at most"),
+    bad(&["ik", "1", "2", "3", "--freeze", "j9"], "no such joint"),
+    bad(&["sweep", "--count", "0"], "--count"),
+    bad(&["sweep", "--count", "2", "--shard", "2/2"], "shard"),
+    bad(&["sweep", "--count", "2", "--duration", "0"], "--duration"),
+    bad(
+        &["sweep-merge", "/no/such/sweep", "--out", "{out}"],
+        "/no/such/sweep",
+    ),
+    bad(&["view", "no-such-scenario"], "no-such-scenario"),
+];
+
 #[test]
 fn bad_input_fails_clearly_without_panic() {
-    let out = temp_dir("bad");
-    let out = out.to_str().unwrap();
-    fails_with(
-        &["run", "no-such-scenario", "--out", out],
-        "no scenario `no-such-scenario`",
-    );
-    fails_with(
-        &["run", "vision1", "--duration", "-3", "--out", out],
-        "--duration",
-    );
-
-    let dir = temp_dir("files");
+    assert!(BAD_INPUTS.len() >= 25);
+    let dir = temp_dir("bad");
     std::fs::create_dir_all(&dir).unwrap();
-    let scenario = dir.join("typo.ron");
-    std::fs::write(
-        &scenario,
-        "(name: \"typo\", duration: 1.0, joints: Signals({}), lightin_ramp: false)",
-    )
-    .unwrap();
-    fails_with(
-        &["run", scenario.to_str().unwrap(), "--out", out],
-        "lightin_ramp",
-    );
-
-    let robot = dir.join("robot.ron");
-    let text =
-        armsight::robot::description::DEFAULT_ROBOT_RON.replace("radius: 0.7", "radius: -0.7");
-    std::fs::write(&robot, text).unwrap();
-    fails_with(
-        &[
-            "run",
-            "vision1",
-            "--robot",
-            robot.to_str().unwrap(),
-            "--out",
-            out,
-        ],
-        "markers[0].radius",
-    );
-    fails_with(
-        &[
-            "run",
-            "vision1",
-            "--robot",
-            "/no/such/robot.ron",
-            "--out",
-            out,
-        ],
-        "/no/such/robot.ron",
-    );
+    let default_robot = armsight::robot::description::DEFAULT_ROBOT_RON;
+    for (n, case) in BAD_INPUTS.iter().enumerate() {
+        let scenario = dir.join(format!("scenario{n}.ron"));
+        let robot = dir.join(format!("robot{n}.ron"));
+        if let Some(text) = case.scenario_text {
+            std::fs::write(&scenario, text).unwrap();
+        }
+        if let Some((from, to)) = case.robot_text {
+            assert!(
+                default_robot.contains(from),
+                "case {n}: `{from}` not in the robot file"
+            );
+            std::fs::write(&robot, default_robot.replacen(from, to, 1)).unwrap();
+        }
+        let out = dir.join(format!("out{n}"));
+        let args: Vec<String> = case
+            .args
+            .iter()
+            .map(|a| {
+                a.replace("{scenario}", scenario.to_str().unwrap())
+                    .replace("{robot}", robot.to_str().unwrap())
+                    .replace("{out}", out.to_str().unwrap())
+            })
+            .collect();
+        let mut args: Vec<&str> = args.iter().map(String::as_str).collect();
+        let out_str = out.to_str().unwrap().to_string();
+        if args[0] == "run" {
+            args.extend(["--out", out_str.as_str()]);
+        }
+        // No display: `view` must fail on the scenario, not open a window.
+        let o = Command::new(env!("CARGO_BIN_EXE_armsight"))
+            .args(&args)
+            .env("DISPLAY", ":0")
+            .output()
+            .expect("the binary runs");
+        let stderr = String::from_utf8_lossy(&o.stderr);
+        let stdout = String::from_utf8_lossy(&o.stdout);
+        let lines: Vec<&str> = stderr.lines().filter(|l| !l.trim().is_empty()).collect();
+        assert!(!o.status.success(), "case {n} {args:?} should fail");
+        assert_eq!(lines.len(), 1, "case {n} {args:?}: not one line: {stderr}");
+        assert!(
+            lines[0].contains(case.says),
+            "case {n} {args:?}: `{}` not in: {stderr}",
+            case.says
+        );
+        assert!(
+            !stderr.contains("panicked"),
+            "case {n} {args:?} panicked: {stderr}"
+        );
+        assert!(
+            !stdout.contains("null") && !stdout.contains("NaN"),
+            "case {n} {args:?}: {stdout}"
+        );
+    }
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
@@ -216,6 +412,29 @@ fn fk_and_ik_at_the_command_line() {
     assert_eq!(v["converged"], false);
     assert!((v["residual_m"].as_f64().unwrap() - 24.0).abs() < 1e-6);
 
+    assert_eq!(v["reachable"], false);
+
+    // At the edge of the workspace, joint3 at its limit: ik-follow's target at 63 s given in the
+    // world frame (as timeseries.csv writes it) is level with joint2, and reached; in the frame
+    // of joint1 the same numbers are 0.5 m lower, out of reach by exactly 0.5 m.
+    let o = armsight(&[
+        "ik", "-2.673", "4.5", "4.5", "--world", "--freeze", "j2", "--json",
+    ]);
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["reachable"], true, "{v}");
+    assert!((v["q"][2].as_f64().unwrap().abs() - std::f64::consts::FRAC_PI_2).abs() < 1e-9);
+    let o = armsight(&["ik", "-2.673", "4.5", "3.5", "--freeze", "j2", "--json"]);
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["reachable"], false, "{v}");
+    assert!(
+        (v["residual_m"].as_f64().unwrap() - 0.5).abs() < 1e-6,
+        "{v}"
+    );
+    let o = armsight(&["fk", "0", "0", "0", "0", "--world", "--json"]);
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["end_effector"], serde_json::json!([0.0, 0.0, 10.5]));
+
     fails_with(&["fk", "1", "2", "3"], "has 4 joints");
     fails_with(&["ik", "1", "2", "3", "--freeze", "j9"], "no such joint");
+    fails_with(&["ik", "1e308", "1e308", "1e308", "--json"], "at most");
 }

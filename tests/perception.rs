@@ -9,10 +9,10 @@ use armsight::sim::perception::estimator_config;
 use armsight::sim::record::RunRecord;
 use armsight::sim::{ActiveScenario, RobotModel};
 
-#[test]
-fn joints_1_3_4_are_estimated_from_the_images() {
-    let robot = RobotDescription::default_robot();
-    let mut scenario = Scenario::resolve("vision2", &robot).unwrap();
+/// Runs `name` on `robot` for 8 s at 10 frame pairs per second and checks the bar of vision1 and
+/// vision2 (mean error at most 0.01 rad, worst 0.05 rad, no sign flip) on `joints` estimated.
+fn meets_the_vision_bar(robot: RobotDescription, name: &str, joints: usize) {
+    let mut scenario = Scenario::resolve(name, &robot).unwrap();
     // A few seconds at a low capture rate keep the test short on a software renderer; the
     // estimator still has to follow the arm from frame to frame.
     scenario.capture_hz = 10.0;
@@ -28,7 +28,7 @@ fn joints_1_3_4_are_estimated_from_the_images() {
     let record = app.world().resource::<RunRecord>();
     let errors = estimate_errors(&estimated, &record.rows);
     eprintln!("{errors:#?}");
-    assert_eq!(errors.len(), 3, "j1, j3 and j4 estimated");
+    assert_eq!(errors.len(), joints, "{errors:?}");
     for (joint, e) in &errors {
         assert!(
             e.frames >= 75,
@@ -53,4 +53,17 @@ fn joints_1_3_4_are_estimated_from_the_images() {
             assert!(e.q.iter().all(|a| a.is_finite()));
         }
     }
+}
+
+#[test]
+fn joints_1_3_4_are_estimated_from_the_images() {
+    meets_the_vision_bar(RobotDescription::default_robot(), "vision2", 3);
+}
+
+#[test]
+fn a_robot_with_other_links_and_markers_is_estimated_as_well() {
+    let file = concat!(env!("CARGO_MANIFEST_DIR"), "/assets/robots/compact.ron");
+    let robot = RobotDescription::load(std::path::Path::new(file)).expect("a valid robot file");
+    assert_eq!(robot.name, "compact");
+    meets_the_vision_bar(robot, "vision1", 3);
 }

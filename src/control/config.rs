@@ -33,6 +33,9 @@ pub struct ControllerConfig {
     /// Per joint, the speed the controller commands at most (rad/s): the joint's own limit, or
     /// [`MAX_CONTROL_RATE`] if lower, so that the cameras (30 frames/s) can follow the arm.
     pub velocity_limits: Vec<f64>,
+    /// Per joint, the speed commanded at most while the arm changes branch (rad/s): the joint's
+    /// own limit, so that a change the limits force is as short as the joints allow.
+    pub swing_velocity_limits: Vec<f64>,
 }
 
 impl ControllerConfig {
@@ -52,6 +55,7 @@ impl ControllerConfig {
                 .iter()
                 .map(|j| j.velocity.min(MAX_CONTROL_RATE))
                 .collect(),
+            swing_velocity_limits: robot.joints.iter().map(|j| j.velocity).collect(),
         }
     }
 }

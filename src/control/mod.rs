@@ -44,12 +44,9 @@ mod tests {
 
     /// What `track` predicts for a control period from `now`.
     fn ahead(track: &TargetTrack, now: f64, period: f64) -> TargetAhead {
-        TargetAhead {
-            now: track.predict(now),
-            next: track.predict(now + period),
-        }
+        TargetAhead::predicted(now, period, |t| track.predict(t))
     }
-    use std::f64::consts::FRAC_PI_2;
+    use std::f64::consts::{FRAC_PI_2, PI};
 
     fn robot() -> RobotDescription {
         RobotDescription::default_robot()
@@ -270,24 +267,84 @@ mod tests {
     }
 
     #[test]
-    fn out_of_reach_the_arm_waits_on_the_branch_with_room_to_follow() {
-        // Joint1 near its limit, the target out of reach (too close to joint2): the mirrored
-        // pose (joint1 half a turn away, joints 3 and 4 negated) is as close, and leaves joint1
-        // room to follow the target round once it is back in reach.
+    fn out_of_reach_a_redundant_arm_waits_on_the_branch_with_room_to_follow() {
+        // Joint1 near its limit, the target well out of reach (too close to joint2). With all four
+        // joints free the mirrored pose (joint1 half a turn away, joints 3 and 4 negated) is as
+        // close, and leaves joint1 room to follow the target round once it is back in reach: the
+        // arm moves there. With joint2 frozen it holds the closest pose of its own branch: a swing
+        // would take the end effector far from the target, and every swing counts against it.
         let start = [2.8, 0.0, 0.8, 0.8];
         // Halfway from joint2 to where the end effector starts: too close to reach.
         let joint2 = Point3::new(0.0, 0.0, 4.5);
         let far = Kinematics::new(&robot()).end_effector(&start);
         let goal = joint2 + 0.5 * (far - joint2);
         let target = move |_t: f64| goal;
+        let (errors, c) = run_from(&start, &[], target, 10.0, 2.0 / 30.0);
+        let q = c.reference(10.0);
+        assert!(PI - q[0].abs() >= 0.59, "waits at joint1 {}", q[0]);
+        let closest = 4.25 - (goal - joint2).norm();
+        let last = *errors.last().expect("ran");
+        assert!(
+            (last - closest).abs() < 0.02,
+            "held {last} m away, closest {closest} m"
+        );
+        assert!(moved_while_holding(&c) < 1e-3);
+
         let (errors, c) = run_from(&start, &["joint2"], target, 10.0, 2.0 / 30.0);
         let q = c.reference(10.0);
-        assert!(q[0].abs() < FRAC_PI_2 + 0.3, "waits at joint1 {}", q[0]);
+        assert!(q[0] > FRAC_PI_2, "stays on its branch, joint1 {}", q[0]);
         let best = closest_with_joint2_frozen(&target(0.0), &start);
         let last = *errors.last().expect("ran");
         assert!(last - best < 0.01, "held at {last} m, closest is {best} m");
         let moved = moved_while_holding(&c);
         assert!(moved < 1e-3, "moved {moved} rad while holding");
+    }
+
+    #[test]
+    fn a_branch_the_limits_force_is_left_for_the_cheapest_swing() {
+        // Joint1 at its limit, joint2 frozen, the target moving round past it: the arm cannot
+        // follow on its branch and changes to another at the joints' own speed limit (half a turn
+        // of joint1 takes 2.1 s at the controller's usual 1.5 rad/s), and is then as close as any
+        // pose gets again.
+        let robot = robot();
+        let k = Kinematics::new(&robot);
+        let reach = crate::robot::Reach::new(&k, &[false, true, false, false]);
+        let start = [3.0, 0.0, -0.9, 1.2];
+        let p0 = k.end_effector(&start);
+        // Round joint1's axis at 0.15 rad/s, past the limit at pi.
+        let target = move |t: f64| {
+            let a = 0.15 * t;
+            Point3::new(
+                p0.x * a.cos() - p0.y * a.sin(),
+                p0.x * a.sin() + p0.y * a.cos(),
+                p0.z,
+            )
+        };
+        let (errors, c) = run_from(&start, &["joint2"], target, 8.0, 2.0 / 30.0);
+        let period = 1.0 / 30.0;
+        let excess: Vec<f64> = errors
+            .iter()
+            .enumerate()
+            .map(|(i, e)| e - reach.distance(&target((i + 1) as f64 * period)))
+            .collect();
+        // After the first half second (the start from rest), one swing, its frames contiguous.
+        let beyond: Vec<usize> = (15..excess.len()).filter(|&i| excess[i] > 0.05).collect();
+        let swing = beyond.len() as f64 * period;
+        assert!(swing > 0.0 && swing < 1.5, "{swing} s beyond the closest");
+        assert_eq!(
+            beyond.last().unwrap() - beyond[0] + 1,
+            beyond.len(),
+            "{excess:?}"
+        );
+        assert!(
+            excess[excess.len() - 30..].iter().all(|e| *e < 0.03),
+            "{excess:?}"
+        );
+        assert!(
+            c.reference(8.0)[0] < 2.9,
+            "left the limit: {:?}",
+            c.reference(8.0)
+        );
     }
 
     #[test]
@@ -311,5 +368,34 @@ mod tests {
         track.observe_position(0.2, Point3::new(1.0, 1.0, 6.0));
         let step = c.plan(0.3, 0.1, 0.2, &[0.0; 4], ahead(&track, 0.3, 0.1));
         assert!(step.reference.iter().all(|q| q.is_finite()));
+    }
+
+    #[test]
+    fn on_the_assignments_path_the_arm_is_on_the_target_or_as_close_as_it_can_be() {
+        // Joint2 frozen, a perfect plant and view, the assignment's 120 s: in reach the end
+        // effector is on the target; out of reach, it holds the closest pose but for the swings
+        // that joint1's limits force (five here, each 0.4 - 0.7 s, the end effector up to 1.9 m
+        // further from the target than the closest pose while it swings: 0.17 m RMS in all).
+        let robot = robot();
+        let k = Kinematics::new(&robot);
+        let reach = crate::robot::Reach::new(&k, &[false, true, false, false]);
+        let period = 1.0 / 30.0;
+        let (errors, _) = run(&["joint2"], spec_target, 120.0, 2.0 / 30.0);
+        let (mut in_reach, mut excess) = (Vec::new(), Vec::new());
+        for (i, e) in errors.iter().enumerate() {
+            let t = (i + 1) as f64 * period;
+            if t < 5.0 {
+                continue;
+            }
+            let closest = reach.distance(&spec_target(t));
+            if closest <= crate::robot::REACH_TOLERANCE_M {
+                in_reach.push(*e);
+            }
+            excess.push((e - closest).max(0.0));
+        }
+        let rms = |v: &[f64]| (v.iter().map(|x| x * x).sum::<f64>() / v.len() as f64).sqrt();
+        assert!(in_reach.len() > 700, "{} frames in reach", in_reach.len());
+        assert!(rms(&in_reach) < 0.002, "in reach {} m RMS", rms(&in_reach));
+        assert!(rms(&excess) < 0.2, "excess {} m RMS", rms(&excess));
     }
 }

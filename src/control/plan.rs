@@ -2,13 +2,14 @@
 //! squares, the step ramped into the joint reference.
 
 use std::collections::VecDeque;
+use std::f64::consts::{FRAC_PI_2, TAU};
 
 use nalgebra::Point3;
 
-use super::config::{ControllerConfig, half_range};
+use super::config::ControllerConfig;
 use super::null_space::SelfMotion;
 use super::view::ArmBodies;
-use crate::robot::{Kinematics, RobotDescription};
+use crate::robot::{Kinematics, Reach, RobotDescription};
 
 /// One ramp of the joint reference: from `from` at `start` to `to` at `start + period`.
 #[derive(Clone, Debug, PartialEq)]
@@ -62,6 +63,16 @@ pub struct TargetAhead {
     pub next: Option<Point3<f64>>,
 }
 
+impl TargetAhead {
+    /// The view of a period of `period` s from `now`, from a prediction of the target at any time.
+    pub fn predicted(now: f64, period: f64, predict: impl Fn(f64) -> Option<Point3<f64>>) -> Self {
+        Self {
+            now: predict(now),
+            next: predict(now + period),
+        }
+    }
+}
+
 /// The Jacobian controller: plans the joint reference from the vision estimates.
 #[derive(Clone, Debug)]
 pub struct JacobianController {
@@ -70,12 +81,16 @@ pub struct JacobianController {
     bodies: ArmBodies,
     limits: Vec<(f64, f64)>,
     config: ControllerConfig,
+    /// The closest poses from starts all over the joint ranges, with the frozen joints held.
+    reach: Reach,
     /// The recent ramps, newest last, to look the reference up at a frame's time.
     ramps: VecDeque<Ramp>,
     /// The joint solution for the target, followed from period to period.
     solution: Option<Vec<f64>>,
     /// Whether that solution reaches the target (else it is the closest pose, held).
     reached: bool,
+    /// Whether the arm is on its way to a solution on another branch (at the swing speeds).
+    swinging: bool,
     /// Per joint, the arm's steady offset from its reference as the estimate sees it (rad),
     /// learnt over [`ControllerConfig::offset_time_s`].
     offset: Vec<f64>,
@@ -87,20 +102,22 @@ const MAX_OFFSET: f64 = 0.1;
 const OFFSET_NEAR_M: f64 = 0.1;
 /// Ramps kept to look the reference up in the past (more than the frames' latency).
 const RAMPS_KEPT: usize = 32;
-/// A solution on another branch of the arm is taken only when it gets this much closer (m).
-const BRANCH_SWITCH_M: f64 = 0.25;
-/// Starts spread over the joint ranges tried for a target out of reach.
-const SPREAD_STARTS: usize = 8;
+/// A pose on another branch of the arm is taken only when it gets this much closer (m).
+const BRANCH_SWITCH_M: f64 = 0.02;
+/// A pose the joints reach within this long (s) is on the same branch.
+const SAME_BRANCH_S: f64 = 0.02;
+/// Points along a branch change at which the end effector's distance to the goal is weighed.
+const SWING_SAMPLES: usize = 12;
 /// A target at least this far (m) out of reach lets the arm move to the roomiest of the equally
 /// close poses; nearer, the arm stays on its branch, the target being about to come back in reach.
 const WAIT_M: f64 = 0.5;
-/// Closest poses for a target out of reach within this distance (m) of each other count as
-/// equally close.
+/// A joint that turns all the way round this near (rad) a limit, with the target well out of
+/// reach, lets the arm move to an equally close pose with room (see [`JacobianController::room`]).
+const WAIT_ROOM_RAD: f64 = 0.6;
+/// A branch change is over once every joint of the reference is this near the solution (rad).
+const SWING_DONE_RAD: f64 = 0.05;
+/// Poses within this distance (m) of the closest count as equally close.
 const HOLD_TIE_M: f64 = 0.02;
-/// Among equally close poses for a target out of reach, the arm moves to another only when its
-/// [`JacobianController::limit_index`] is lower by this much: for the first joint alone, from
-/// about 0.58 of its half range off the middle to the mirrored pose (about 0.42).
-const HOLD_SWITCH_INDEX: f64 = 0.15;
 
 impl JacobianController {
     /// A controller for this robot, starting with the reference at `start`.
@@ -123,12 +140,14 @@ impl JacobianController {
         });
         Self {
             bodies: ArmBodies::new(robot, &kinematics),
+            reach: Reach::new(&kinematics, &config.frozen),
             kinematics,
             limits,
             config,
             ramps,
             solution: None,
             reached: false,
+            swinging: false,
             offset: vec![0.0; n],
         }
     }
@@ -196,9 +215,14 @@ impl JacobianController {
                         start.iter_mut().zip(pull).for_each(|(q, p)| *q += p);
                     }
                 }
-                let solution_now = self.solve(&here, &start);
+                let (solution_now, switched) = self.solve(&here, &start);
+                // A branch change goes at the swing speeds until the reference gets there.
+                let left = (0..n)
+                    .map(|i| (solution_now[i] - r_now[i]).abs())
+                    .fold(0.0, f64::max);
+                self.swinging = switched || self.swinging && left > SWING_DONE_RAD;
                 self.reached = (self.kinematics.end_effector(&solution_now) - here).norm() <= 1e-3;
-                let solution_next = self.solve(&next, &solution_now);
+                let (solution_next, _) = self.solve(&next, &solution_now);
                 let lag = self.lag(&q_now, &r_now);
                 // Learnt only while the arm is on a target it reaches: on the way there, at
                 // the speed limits, the lag is the motors' dynamic lag, not a steady offset.
@@ -237,87 +261,87 @@ impl JacobianController {
         }
     }
 
-    /// Joint angles that put the end effector on `goal`, nearest `q` on its branch; when that
-    /// branch is stuck against a limit, a clearly closer pose on another branch.
-    fn solve(&self, goal: &Point3<f64>, q: &[f64]) -> Vec<f64> {
+    /// Joint angles that put the end effector on `goal`, nearest `q` on its branch, or the closest
+    /// pose to it from there, and whether they are on another branch. When another branch gets
+    /// clearly closer (the goal is in reach only there, or out of reach this branch is stuck
+    /// against a limit), the arm changes to the closest pose found from starts all over the joint
+    /// ranges ([`Reach`]) whose swing costs least: its time by how far the end effector strays on
+    /// the way.
+    fn solve(&self, goal: &Point3<f64>, q: &[f64]) -> (Vec<f64>, bool) {
         // Damped least squares iterated from the current pose (Levenberg-Marquardt within the
         // limits): the nearest solution on the arm's current branch, or the closest pose it can
         // reach from there.
-        let local = self.config.local_ik();
-        let best = self.kinematics.solve_ik(goal, q, &local);
-        if best.converged {
-            return best.q;
+        let local = self.kinematics.solve_ik(goal, q, &self.config.local_ik());
+        if local.converged {
+            return (local.q, false);
         }
-        // Stuck on this branch (against a limit). Look nearby first: starts a little away from
-        // the current solution, one joint at a time, keeping the one that reaches the goal with
-        // the least joint motion; then anywhere. Move only for a clearly better pose, so that the
-        // arm does not hop between branches of similar reach.
-        let mut candidates = Vec::new();
-        for i in (0..q.len()).filter(|&i| !self.config.frozen[i]) {
-            for delta in [-0.6, 0.6, -1.2, 1.2] {
-                let mut start = q.to_vec();
-                start[i] += delta;
-                candidates.push(self.kinematics.solve_ik(goal, &start, &local));
+        let candidates = self.reach.solutions(goal, None);
+        let closest = candidates
+            .iter()
+            .map(|c| c.residual)
+            .fold(f64::INFINITY, f64::min);
+        if local.residual <= closest + BRANCH_SWITCH_M {
+            // As close as any. A target well out of reach lets the arm, when a joint that turns
+            // all the way round is near its limit, move to an equally close pose with that joint
+            // far from it (half a turn away, the others mirrored), to wait where it can follow the
+            // target once it is back in reach rather than swing then.
+            if closest < WAIT_M
+                || !self.self_motion().redundant()
+                || self.room(&local.q) >= WAIT_ROOM_RAD
+            {
+                return (local.q, false);
             }
-        }
-        let distance = |a: &[f64]| -> f64 { a.iter().zip(q).map(|(x, y)| (x - y).abs()).sum() };
-        let near = candidates
-            .into_iter()
-            .filter(|c| c.converged)
-            .min_by(|a, b| distance(&a.q).total_cmp(&distance(&b.q)));
-        if let Some(near) = near {
-            return if near.residual < best.residual - BRANCH_SWITCH_M {
-                near.q
-            } else {
-                best.q
+            let roomy = candidates
+                .iter()
+                .filter(|c| c.residual <= closest + HOLD_TIE_M && self.room(&c.q) >= FRAC_PI_2)
+                .min_by(|a, b| {
+                    self.swing_cost(q, &a.q, goal, closest)
+                        .total_cmp(&self.swing_cost(q, &b.q, goal, closest))
+                });
+            return match roomy {
+                Some(c) => (c.q.clone(), true),
+                None => (local.q, false),
             };
         }
-        // Out of reach from every nearby start: the closest poses from starts spread over the
-        // ranges too. A clearly closer one is taken; else, among the poses as close as this
-        // one (for an arm whose first joint turns a full circle, the same point is reached with
-        // the first joint half a turn away and the others mirrored), the one farthest from the
-        // limits, so that the arm waits for the target where it has the most room to follow it
-        // once it comes back in reach, rather than against a limit that forces a swing then.
-        let free: Vec<bool> = self.config.frozen.iter().map(|f| !f).collect();
-        let mut start = q.to_vec();
-        let mut spread = Vec::with_capacity(SPREAD_STARTS);
-        for k in 1..=SPREAD_STARTS {
-            self.kinematics.spread_start(k, q, &free, &mut start);
-            spread.push(self.kinematics.solve_ik(goal, &start, &local));
-        }
-        let closest = spread
-            .iter()
-            .min_by(|a, b| a.residual.total_cmp(&b.residual))
-            .expect("several starts");
-        if closest.residual < best.residual - BRANCH_SWITCH_M {
-            return closest.q.clone();
-        }
-        if best.residual < WAIT_M {
-            // Just out of reach: it will be back in reach near here; stay on this branch.
-            return best.q;
-        }
-        let roomiest = spread
-            .iter()
-            .filter(|c| c.residual <= best.residual + HOLD_TIE_M)
-            .min_by(|a, b| self.limit_index(&a.q).total_cmp(&self.limit_index(&b.q)));
-        match roomiest {
-            Some(c) if self.limit_index(&c.q) < self.limit_index(&best.q) - HOLD_SWITCH_INDEX => {
-                c.q.clone()
-            }
-            _ => best.q,
-        }
+        candidates
+            .into_iter()
+            .filter(|c| c.residual <= closest + HOLD_TIE_M)
+            .map(|c| (self.swing_cost(q, &c.q, goal, closest), c))
+            .min_by(|a, b| a.0.total_cmp(&b.0))
+            .map_or((local.q, false), |(_, c)| {
+                let other = self.travel(q, &c.q) > SAME_BRANCH_S;
+                (c.q, other)
+            })
     }
 
-    /// How near the free joints are to their limits: the sum of ((q - mid) / half range)^2,
-    /// 0 with every joint mid-range, 1 per joint at a limit.
-    fn limit_index(&self, q: &[f64]) -> f64 {
+    /// How long (s) the joints take from `q` to `c` at the swing speeds.
+    fn travel(&self, q: &[f64], c: &[f64]) -> f64 {
+        (0..q.len())
+            .map(|i| (c[i] - q[i]).abs() / self.config.swing_velocity_limits[i].max(1e-9))
+            .fold(0.0, f64::max)
+    }
+
+    /// The cost (s m) of a swing from `q` to `c` along a straight line in joint space at the swing
+    /// speeds: its time by how far beyond `closest` the end effector strays from `goal` on average.
+    fn swing_cost(&self, q: &[f64], c: &[f64], goal: &Point3<f64>, closest: f64) -> f64 {
+        let stray: f64 = (1..=SWING_SAMPLES)
+            .map(|k| {
+                let s = k as f64 / SWING_SAMPLES as f64;
+                let p: Vec<f64> = q.iter().zip(c).map(|(a, b)| a + (b - a) * s).collect();
+                (self.kinematics.end_effector(&p) - goal).norm() - closest
+            })
+            .sum();
+        self.travel(q, c) * stray / SWING_SAMPLES as f64
+    }
+
+    /// The least room (rad) a free joint that turns all the way round has to either limit at `q`;
+    /// infinite without such a joint.
+    fn room(&self, q: &[f64]) -> f64 {
         (0..q.len())
             .filter(|&i| !self.config.frozen[i])
-            .map(|i| {
-                let (lo, hi) = self.limits[i];
-                ((q[i] - 0.5 * (lo + hi)) / half_range(&self.limits, i)).powi(2)
-            })
-            .sum()
+            .filter(|&i| self.limits[i].1 - self.limits[i].0 >= TAU - 1e-6)
+            .map(|i| (q[i] - self.limits[i].0).min(self.limits[i].1 - q[i]))
+            .fold(f64::INFINITY, f64::min)
     }
 
     /// How far the arm, as seen, is behind the reference `r_now` (rad): the motors' lag and
@@ -393,7 +417,11 @@ impl JacobianController {
         }
         let scale = (0..n)
             .map(|i| {
-                let max = self.config.velocity_limits[i] * period;
+                let limit = match self.swinging {
+                    true => self.config.swing_velocity_limits[i],
+                    false => self.config.velocity_limits[i],
+                };
+                let max = limit * period;
                 if dq[i].abs() > max && max > 0.0 {
                     max / dq[i].abs()
                 } else {

@@ -539,7 +539,7 @@ impl JointEstimator {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::test_rng::Xorshift;
+    use crate::rng::Xorshift;
     use crate::vision::sphere::outline;
 
     fn estimator(

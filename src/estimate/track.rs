@@ -467,7 +467,7 @@ mod tests {
     use nalgebra::Matrix3;
 
     use super::*;
-    use crate::test_rng::Xorshift;
+    use crate::rng::Xorshift;
 
     /// A sighting that measures every direction alike.
     fn whole(centre: Point3<f64>) -> SphereMeasurement {

@@ -46,7 +46,8 @@ pub fn write_summary_markdown(path: &Path, summary: &Summary) -> Result<(), Repo
     if let Some(t) = &summary.tracking {
         md.push_str(&format!(
             "Tracking after {:.0} s ({} frames, {} with the target in reach): RMS {:.4} m over the \
-             reachable part (max {:.4} m), RMS {:.4} m over all (max {:.4} m); target located by \
+             reachable part (max {:.4} m), RMS {:.4} m over all (max {:.4} m), beyond the closest \
+             reach {:.4} m RMS (max {:.4} m, over 0.1 m in {} frames); target located by \
              vision in {} frames, {:.4} m RMS from the truth; jitter while holding {:.2e} rad.\n\n",
             t.settle_s,
             t.frames,
@@ -55,6 +56,9 @@ pub fn write_summary_markdown(path: &Path, summary: &Summary) -> Result<(), Repo
             t.max_reachable_m,
             t.rms_m,
             t.max_m,
+            t.excess_rms_m,
+            t.excess_max_m,
+            t.excess_over_0_1_m_frames,
             t.target_seen_frames,
             t.target_vision_rms_m,
             t.hold_jitter_rad

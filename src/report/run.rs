@@ -9,7 +9,7 @@ use super::plots::{write_joint_plots, write_tracking_plot};
 use super::record::RecordRow;
 use super::stats::{
     SETTLE_S, TRACKING_SETTLE_S, command_tracking, detection_counts, estimate_errors,
-    estimated_frames, fk_check, mean_residual_px, reachable_rows, tracking,
+    estimated_frames, fk_check, in_reach, mean_residual_px, reach_distances, tracking,
 };
 use super::summary::{Summary, write_summary};
 use crate::robot::RobotDescription;
@@ -45,12 +45,13 @@ pub struct RunData<'a> {
     pub estimated: &'a [bool],
     /// The rows, in time order.
     pub rows: &'a [RecordRow],
-    /// Per row, whether its target is within reach (with the scenario's frozen joints held).
-    pub reachable: Vec<bool>,
+    /// Per row with a target, the closest any pose within the limits gets to it (m), with the
+    /// scenario's frozen joints held: its target is in reach where that is 0.
+    pub reach: Vec<Option<f64>>,
 }
 
 impl<'a> RunData<'a> {
-    /// The rows of a run with `frozen` joints held at 0; decides each row's reachability once.
+    /// The rows of a run with `frozen` joints held at 0; finds each row's closest reach once.
     pub fn new(
         robot: &'a RobotDescription,
         schedule: &'a JointSchedule,
@@ -60,7 +61,7 @@ impl<'a> RunData<'a> {
         rows: &'a [RecordRow],
     ) -> Self {
         Self {
-            reachable: reachable_rows(robot, frozen, rows),
+            reach: reach_distances(robot, frozen, rows),
             robot,
             schedule,
             camera_names,
@@ -94,7 +95,7 @@ impl<'a> RunData<'a> {
             detections: detection_counts(self.robot, self.camera_names, self.rows),
             estimated_frames: estimated_frames(self.rows),
             mean_residual_px: mean_residual_px(self.rows),
-            tracking: tracking(self.rows, &self.reachable, TRACKING_SETTLE_S),
+            tracking: tracking(self.rows, &self.reach, TRACKING_SETTLE_S),
             fk_check: fk_check(self.robot, self.schedule, self.rows),
         }
     }
@@ -106,7 +107,8 @@ impl<'a> RunData<'a> {
             write_fk_table(&dir.join("fk_table.csv"), self.robot, fk)?;
         }
         let plots = dir.join("plots");
-        write_tracking_plot(&plots, self.robot, self.rows, &self.reachable)?;
+        let reachable: Vec<bool> = self.reach.iter().map(|d| in_reach(*d)).collect();
+        write_tracking_plot(&plots, self.robot, self.rows, &reachable)?;
         write_timeseries(
             &dir.join("timeseries.csv"),
             self.robot,

@@ -8,7 +8,7 @@ use serde::Serialize;
 
 use super::record::RecordRow;
 use crate::estimate::{Visibility, end_effector_from_images};
-use crate::robot::{Kinematics, RobotDescription, is_reachable};
+use crate::robot::{Kinematics, REACH_TOLERANCE_M, Reach, RobotDescription};
 use crate::scenario::JointSchedule;
 
 /// How closely physics followed the commands for one joint, after the settling time.
@@ -81,6 +81,13 @@ pub struct Tracking {
     pub max_m: f64,
     /// Largest distance over the reachable rows (m).
     pub max_reachable_m: f64,
+    /// RMS over all rows of the excess of the distance over the closest any pose within the limits
+    /// gets to the target (m): 0 where the arm is as close as it can be, in reach or not.
+    pub excess_rms_m: f64,
+    /// Largest such excess (m).
+    pub excess_max_m: f64,
+    /// Rows whose excess is over 0.1 m.
+    pub excess_over_0_1_m_frames: u64,
     /// RMS distance between the target vision triangulated and the true target (m).
     pub target_vision_rms_m: f64,
     /// Rows in which vision located the target.
@@ -221,41 +228,55 @@ pub fn fk_check(
     })
 }
 
-/// Per row, whether its target is within reach of the end effector with the `frozen` joints held
-/// at 0 (false for rows without a target): computed once, for the tracking figures and the plot.
-pub fn reachable_rows(robot: &RobotDescription, frozen: &[bool], rows: &[RecordRow]) -> Vec<bool> {
-    let k = Kinematics::new(robot);
+/// Per row, the smallest distance (m) between its target and the end effector of any pose within
+/// the limits with the `frozen` joints held at 0 ([`Reach::distance`]; none for rows without a
+/// target): computed once, for the tracking figures and the plot.
+pub fn reach_distances(
+    robot: &RobotDescription,
+    frozen: &[bool],
+    rows: &[RecordRow],
+) -> Vec<Option<f64>> {
+    let reach = Reach::new(&Kinematics::new(robot), frozen);
     rows.iter()
-        .map(|r| {
-            r.target
-                .is_some_and(|t| is_reachable(&k, &Point3::from(t), frozen))
-        })
+        .map(|r| r.target.map(|t| reach.distance(&Point3::from(t))))
         .collect()
 }
 
-/// Tracking statistics of a controlled run, given per row whether its target is in reach;
-/// `None` when no row has a control step.
-pub fn tracking(rows: &[RecordRow], reachable: &[bool], settle_s: f64) -> Option<Tracking> {
+/// Whether a row's target is within reach, given its [`reach_distances`] entry.
+pub fn in_reach(distance: Option<f64>) -> bool {
+    distance.is_some_and(|d| d <= REACH_TOLERANCE_M)
+}
+
+/// Tracking statistics of a controlled run, given per row the closest any pose gets to its target
+/// ([`reach_distances`]); `None` when no row has a control step.
+pub fn tracking(rows: &[RecordRow], reach: &[Option<f64>], settle_s: f64) -> Option<Tracking> {
     if !rows.iter().any(|r| r.control.is_some()) {
         return None;
     }
-    let after: Vec<(&RecordRow, bool)> = rows
+    let after: Vec<(&RecordRow, Option<f64>)> = rows
         .iter()
-        .zip(reachable.iter().copied().chain(std::iter::repeat(false)))
+        .zip(reach.iter().copied().chain(std::iter::repeat(None)))
         .filter(|(r, _)| r.time >= settle_s && r.target.is_some())
         .collect();
     let mut all = Vec::new();
     let mut reachable = Vec::new();
+    let mut excess = Vec::new();
     let mut vision = Vec::new();
     let mut jitter = Vec::new();
     let mut previous: Option<(&RecordRow, bool)> = None;
     let mut before_previous: Option<&RecordRow> = None;
-    for &(row, reach) in &after {
+    for &(row, closest) in &after {
         let target = Point3::from(row.target.expect("filtered"));
         let error = (Point3::from(row.end_effector) - target).norm();
         all.push(error);
+        let reach = in_reach(closest);
         if reach {
             reachable.push(error);
+        }
+        if let Some(closest) = closest.filter(|c| c.is_finite()) {
+            // Never below 0: the true end effector cannot beat the closest pose by more than the
+            // solver's tolerance.
+            excess.push((error - closest).max(0.0));
         }
         if let Some(seen) = row.target_seen.as_ref().and_then(|t| t.position) {
             vision.push((seen - target).norm());
@@ -282,6 +303,9 @@ pub fn tracking(rows: &[RecordRow], reachable: &[bool], settle_s: f64) -> Option
         rms_reachable_m: rms(&reachable),
         max_m: max(&all),
         max_reachable_m: max(&reachable),
+        excess_rms_m: rms(&excess),
+        excess_max_m: max(&excess),
+        excess_over_0_1_m_frames: excess.iter().filter(|e| **e > 0.1).count() as u64,
         target_vision_rms_m: rms(&vision),
         target_seen_frames: vision.len() as u64,
         hold_jitter_rad: rms(&jitter),
@@ -418,6 +442,57 @@ pub fn command_tracking(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::control::ControlStep;
+
+    /// A row at `time` with the end effector at `ee` and the target at `target` (world frame).
+    fn row(time: f64, ee: [f64; 3], target: [f64; 3]) -> RecordRow {
+        RecordRow {
+            time,
+            commanded: vec![0.0; 4],
+            truth: vec![0.0; 4],
+            end_effector: ee,
+            target: Some(target),
+            estimate: None,
+            target_seen: None,
+            control: Some(ControlStep {
+                time,
+                end_effector: Point3::from(ee),
+                target: None,
+                reference: vec![0.0; 4],
+            }),
+        }
+    }
+
+    #[test]
+    fn the_excess_is_the_distance_beyond_the_closest_reach() {
+        // ivr2021 with joint2 frozen; joint2 sits at (0, 0, 4.5).
+        let robot = RobotDescription::default_robot();
+        let frozen = [false, true, false, false];
+        let rows = [
+            // 0.5 m below joint2's level, beside it: the closest pose is level with joint2, 0.5
+            // m above; the end effector 0.8 m from it is 0.3 m beyond the closest.
+            row(6.0, [-2.673, 4.5, 4.5 + 0.3], [-2.673, 4.5, 4.0]),
+            // In reach (5 m from joint2, level with it): 0.01 m off is 0.01 m beyond.
+            row(7.0, [5.01, 0.0, 4.5], [5.0, 0.0, 4.5]),
+            // 1 m right above joint2: the closest the arm gets is the corner of joint4 at its
+            // limit and joint3 at 0, (2.8, 0, 3.2) from joint2: sqrt(2.8^2 + 2.2^2) = 3.561 m.
+            // The end effector on that corner is no further than the closest.
+            row(8.0, [2.8, 0.0, 7.7], [0.0, 0.0, 5.5]),
+            // Before settling: left out.
+            row(1.0, [9.0, 9.0, 9.0], [5.0, 0.0, 4.5]),
+        ];
+        let reach = reach_distances(&robot, &frozen, &rows);
+        assert!((reach[0].unwrap() - 0.5).abs() < 1e-6, "{reach:?}");
+        assert!(reach[1].unwrap() <= REACH_TOLERANCE_M);
+        assert!((reach[2].unwrap() - (2.8f64.powi(2) + 2.2f64.powi(2)).sqrt()).abs() < 1e-4);
+        let t = tracking(&rows, &reach, 5.0).expect("controlled");
+        assert_eq!((t.frames, t.reachable_frames), (3, 1));
+        let expected = ((0.3f64.powi(2) + 0.01f64.powi(2)) / 3.0).sqrt();
+        assert!((t.excess_rms_m - expected).abs() < 1e-4, "{t:?}");
+        assert!((t.excess_max_m - 0.3).abs() < 1e-4);
+        assert_eq!(t.excess_over_0_1_m_frames, 1);
+        assert!((t.rms_reachable_m - 0.01).abs() < 1e-9);
+    }
 
     #[test]
     fn no_rows_give_a_plus_zero_mean_not_minus_zero() {

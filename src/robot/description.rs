@@ -399,21 +399,30 @@ impl fmt::Display for Rgb {
     }
 }
 
-fn check_finite3(v: (f64, f64, f64), field: &str) -> Result<(), (String, String)> {
-    if v.0.is_finite() && v.1.is_finite() && v.2.is_finite() {
-        Ok(())
-    } else {
-        Err((field.to_string(), "every component must be finite".into()))
-    }
-}
+/// The largest size or distance a robot file may give (m): far beyond the cameras.
+pub const MAX_SIZE_M: f64 = 1000.0;
 
-fn check_non_negative(v: f64, field: &str) -> Result<(), (String, String)> {
-    if v.is_finite() && v >= 0.0 {
+fn check_finite3(v: (f64, f64, f64), field: &str) -> Result<(), (String, String)> {
+    if [v.0, v.1, v.2]
+        .iter()
+        .all(|c| c.is_finite() && c.abs() <= MAX_SIZE_M)
+    {
         Ok(())
     } else {
         Err((
             field.to_string(),
-            format!("must be zero or positive, got {v}"),
+            format!("every component must be finite and at most {MAX_SIZE_M} in size"),
+        ))
+    }
+}
+
+fn check_non_negative(v: f64, field: &str) -> Result<(), (String, String)> {
+    if v.is_finite() && (0.0..=MAX_SIZE_M).contains(&v) {
+        Ok(())
+    } else {
+        Err((
+            field.to_string(),
+            format!("must be from 0 to {MAX_SIZE_M}, got {v}"),
         ))
     }
 }

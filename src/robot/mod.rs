@@ -7,4 +7,4 @@ pub mod trig;
 
 pub use description::{DescriptionError, RobotDescription};
 pub use kinematics::{ArmPose, IkOptions, IkSolution, Kinematics, LinkPoint};
-pub use reach::is_reachable;
+pub use reach::{REACH_TOLERANCE_M, Reach, is_reachable};

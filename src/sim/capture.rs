@@ -5,7 +5,9 @@
 //! renders the state at the clock's time at that moment, which is what it is tagged with. Bevy's
 //! readback arrives one or more updates later; each request is read back exactly once
 //! (`ReadbackOnce`) and in order, so a FIFO of (frame, time) per camera tags every arrival. A frame
-//! is never paired with another state, however late it comes.
+//! is never paired with another state, however late it comes. A pair is handed on to the pipeline
+//! at a fixed number of steps after its instant ([`SimClock::handover_step`]), not when it happens
+//! to come back, so that how fast the machine renders does not change what the pipeline computes.
 
 use std::collections::VecDeque;
 
@@ -30,6 +32,8 @@ pub struct CpuFrame {
     pub frame: u64,
     /// Sim time (s) of the arm state the frame shows.
     pub time: f64,
+    /// The physics step that ended on that state (see [`SimClock::handover_step`]).
+    pub step: u64,
     /// Width (px).
     pub width: u32,
     /// Height (px).
@@ -72,8 +76,8 @@ pub struct CaptureCamera {
 pub struct CaptureQueue {
     next_frame: u64,
     last_capture_index: Option<u64>,
-    /// Per camera: (frame, time, wall instant of the request) of requests not yet read back.
-    pending: Vec<VecDeque<(u64, f64, Instant)>>,
+    /// Per camera: (frame, time, step, wall instant of the request) of requests not yet read back.
+    pending: Vec<VecDeque<(u64, f64, u64, Instant)>>,
     /// Per camera: frames read back and waiting for their partner.
     unpaired: Vec<VecDeque<CpuFrame>>,
     /// Complete pairs not yet taken by the Capture stage, oldest first.
@@ -107,6 +111,15 @@ impl CaptureQueue {
     /// Requests still waiting for their readback.
     pub fn in_flight(&self) -> usize {
         self.pending.iter().map(VecDeque::len).sum()
+    }
+
+    /// Whether a frame pair due at the Capture stage of physics step `step` (see
+    /// [`SimClock::handover_step`]) has not come back yet.
+    pub fn missing_by(&self, clock: &SimClock, step: u64) -> bool {
+        self.pending
+            .iter()
+            .flatten()
+            .any(|&(_, _, s, _)| clock.handover_step(s) <= step)
     }
 }
 
@@ -214,7 +227,7 @@ pub fn request_capture(
     queue.next_frame += 1;
     let time = clock.time();
     for (entity, capture, _) in &cameras {
-        queue.pending[capture.index].push_back((frame, time, Instant::now()));
+        queue.pending[capture.index].push_back((frame, time, clock.step, Instant::now()));
         commands
             .entity(entity)
             .insert(ReadbackOnce::texture(capture.image.clone()));
@@ -233,7 +246,7 @@ fn on_readback(
     };
     let spec = &rig.specs[camera.index];
     let arrived = Instant::now();
-    let Some((frame, time, requested)) = queue.pending[camera.index].pop_front() else {
+    let Some((frame, time, step, requested)) = queue.pending[camera.index].pop_front() else {
         warn!("{}: a readback arrived that was not asked for", spec.name);
         return;
     };
@@ -256,6 +269,7 @@ fn on_readback(
         camera: camera.index,
         frame,
         time,
+        step,
         width: spec.width,
         height: spec.height,
         rgba,
@@ -304,10 +318,21 @@ pub fn strip_row_padding(data: &[u8], width: u32, height: u32) -> Option<Vec<u8>
     Some(out)
 }
 
-/// The Capture stage: hands the pairs that arrived since the last step on to Segment.
-pub fn take_arrived_frames(mut queue: ResMut<CaptureQueue>, mut current: ResMut<CurrentFrames>) {
+/// The Capture stage: hands on to Segment the pairs that have come back and are due at this step
+/// ([`SimClock::handover_step`]), oldest first.
+pub fn take_arrived_frames(
+    clock: Res<SimClock>,
+    mut queue: ResMut<CaptureQueue>,
+    mut current: ResMut<CurrentFrames>,
+) {
     current.pairs.clear();
-    current.pairs.extend(queue.arrived.drain(..));
+    while queue
+        .arrived
+        .front()
+        .is_some_and(|pair| clock.handover_step(pair[0].step) <= clock.step)
+    {
+        current.pairs.extend(queue.arrived.pop_front());
+    }
 }
 
 #[cfg(test)]
@@ -334,6 +359,7 @@ mod tests {
             camera,
             frame,
             time: frame as f64,
+            step: frame,
             width: 1,
             height: 1,
             rgba: vec![0; 4],

@@ -49,4 +49,13 @@ impl SimClock {
     pub fn capture_period(&self) -> f64 {
         self.dt * self.steps_per_capture as f64
     }
+
+    /// The step at whose Capture stage the frame pair of capture step `step` is handed on to the
+    /// pipeline: two capture periods and a step later, when its readback comes back in steady
+    /// state (it is rendered in the update of its instant and read back two renders later). The
+    /// same on every machine: a front end that has it back sooner holds it, one that has not
+    /// waits for it (the headless stepper renders without advancing sim time).
+    pub fn handover_step(&self, step: u64) -> u64 {
+        step + 2 * self.steps_per_capture + 1
+    }
 }

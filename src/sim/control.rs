@@ -79,9 +79,8 @@ pub fn control_joints(
         && control.used.is_none_or(|used| *t > used)
     {
         let period = control.period;
-        let target = tracking.map_or_else(TargetAhead::default, |tracking| TargetAhead {
-            now: tracking.track.predict(now),
-            next: tracking.track.predict(now + period),
+        let target = tracking.map_or_else(TargetAhead::default, |tracking| {
+            TargetAhead::predicted(now, period, |t| tracking.track.predict(t))
         });
         let step = control
             .controller

@@ -519,7 +519,7 @@ impl Segmenter {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::test_rng::Xorshift;
+    use crate::rng::Xorshift;
 
     fn palette() -> Vec<PaletteColour> {
         [
