@@ -242,6 +242,7 @@ fn no_device_select() {
 
 fn run(options: RunOptions) -> Result<(), String> {
     no_device_select();
+    headless::stop_on_signals().map_err(|e| format!("cannot catch SIGINT and SIGTERM: {e}"))?;
     let summary = headless::run(&options).map_err(|e| e.to_string())?;
     println!(
         "{}: {:.1} sim s in {:.1} wall s ({:.1}x real time), {} physics steps",
@@ -283,6 +284,13 @@ fn run(options: RunOptions) -> Result<(), String> {
         summary.captured_frames as f64 / summary.wall_s.max(1e-9)
     );
     println!("wrote {}", options.out.display());
+    if summary.interrupted {
+        return Err(format!(
+            "interrupted after {:.1} sim s; the reports in {} cover what ran",
+            summary.sim_s,
+            options.out.display()
+        ));
+    }
     Ok(())
 }
 
@@ -292,6 +300,7 @@ const LARGEST_INPUT: f64 = 1e6;
 
 fn sweep(options: SweepOptions) -> Result<(), String> {
     no_device_select();
+    headless::stop_on_signals().map_err(|e| format!("cannot catch SIGINT and SIGTERM: {e}"))?;
     let rows = armsight::sweep::run(&options).map_err(|e| e.to_string())?;
     println!(
         "sweep: {} scenarios; wrote {} and {}",

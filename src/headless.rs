@@ -2,6 +2,8 @@
 
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use bevy::prelude::*;
@@ -14,6 +16,7 @@ use bevy::window::ExitCondition;
 use bevy::winit::WinitPlugin;
 
 use crate::app::{ArmsightPlugin, Stages};
+use crate::report::csv::TimeseriesWriter;
 use crate::report::{ReportError, RunData, RunFacts, Summary};
 use crate::robot::{DescriptionError, RobotDescription};
 use crate::scenario::{MAX_DURATION_S, Scenario, ScenarioError};
@@ -83,6 +86,22 @@ pub enum RunError {
         /// What went wrong.
         message: String,
     },
+}
+
+/// Set when SIGINT or SIGTERM arrives (see [`stop_on_signals`]): the run in progress ends at its
+/// next step, its reports written over what ran and marked interrupted.
+pub static STOP: std::sync::LazyLock<Arc<AtomicBool>> =
+    std::sync::LazyLock::new(|| Arc::new(AtomicBool::new(false)));
+
+/// Makes SIGINT and SIGTERM end headless runs cleanly ([`STOP`]); a second one ends the process
+/// at once, with status 130.
+pub fn stop_on_signals() -> std::io::Result<()> {
+    use signal_hook::consts::{SIGINT, SIGTERM};
+    for signal in [SIGINT, SIGTERM] {
+        signal_hook::flag::register_conditional_shutdown(signal, 130, Arc::clone(&STOP))?;
+        signal_hook::flag::register(signal, Arc::clone(&STOP))?;
+    }
+    Ok(())
 }
 
 /// Loads the robot description: the given file, or the built-in one.
@@ -172,6 +191,8 @@ pub fn headless_app(
             ..default()
         })
         .disable::<WinitPlugin>()
+        // SIGINT is ours (see `stop_on_signals`): the run ends cleanly, its reports written.
+        .disable::<bevy::app::TerminalCtrlCHandlerPlugin>()
         // Rendering on its own thread breaks when some updates run the main world alone
         // (frames come back blank); `step` relies on that, and gains more from it.
         .disable::<PipelinedRenderingPlugin>();
@@ -352,6 +373,7 @@ pub fn run(options: &RunOptions) -> Result<Summary, RunError> {
     let steps = scenario.steps_for(duration);
     let physics_hz = scenario.physics_hz;
     let name = scenario.name.clone();
+    let has_target = scenario.target.is_some();
 
     let frames_dir = options.out.join("frames");
     if options.save_frames.is_some() {
@@ -401,8 +423,33 @@ pub fn run(options: &RunOptions) -> Result<Summary, RunError> {
         .progress_chars("=> "),
     );
     bar.set_prefix(name.clone());
-    run_steps(&mut app, steps, |app, done| {
-        save(take_current_frames(app));
+    // timeseries.csv grows as the run goes: each row once its frames' estimate is filed (or can
+    // no longer be), flushed at least every sim second, so that a killed run keeps what it ran.
+    let target_cameras = match options.capture && has_target {
+        true => camera_names.len(),
+        false => 0,
+    };
+    let mut timeseries = TimeseriesWriter::create(
+        &options.out.join("timeseries.csv"),
+        &robot,
+        &camera_names,
+        target_cameras,
+    )?;
+    let mut streamed = 0usize;
+    let mut flushed_at = 0.0;
+    let mut interrupted = false;
+    loop {
+        let clock = *app.world().resource::<SimClock>();
+        if clock.step >= steps {
+            break;
+        }
+        if STOP.load(Ordering::SeqCst) {
+            interrupted = true;
+            break;
+        }
+        step(&mut app);
+        let done = app.world().resource::<SimClock>().step;
+        save(take_current_frames(&mut app));
         if done.is_multiple_of(30) || done == steps {
             bar.set_position(done);
             bar.set_message(format!("{:.1}/{:.1}", done as f64 / physics_hz, duration));
@@ -415,10 +462,34 @@ pub fn run(options: &RunOptions) -> Result<Summary, RunError> {
             );
             next_tenth += 1;
         }
-    });
-    if options.capture {
+        let clock = *app.world().resource::<SimClock>();
+        let rows = &app.world().resource::<RunRecord>().rows;
+        while let Some(row) = rows.get(streamed) {
+            let row_step = (row.time / clock.dt).round() as u64;
+            if options.capture && clock.handover_step(row_step) > clock.step {
+                break;
+            }
+            timeseries.row(row)?;
+            streamed += 1;
+        }
+        if clock.time() >= flushed_at + 1.0 {
+            timeseries.flush()?;
+            flushed_at = clock.time();
+        }
+    }
+    if options.capture && !interrupted {
         save(drain_frames(&mut app, 100));
     }
+    for row in app
+        .world()
+        .resource::<RunRecord>()
+        .rows
+        .iter()
+        .skip(streamed)
+    {
+        timeseries.row(row)?;
+    }
+    timeseries.flush()?;
     bar.finish_and_clear();
     if let Some(e) = save_error {
         return Err(e);
@@ -440,6 +511,7 @@ pub fn run(options: &RunOptions) -> Result<Summary, RunError> {
     );
     let summary = data.summary(RunFacts {
         scenario: name,
+        interrupted,
         sim_s: clock.time(),
         wall_s,
         captured_frames: app
@@ -449,6 +521,6 @@ pub fn run(options: &RunOptions) -> Result<Summary, RunError> {
         physics_steps: clock.step,
         physics_hz,
     });
-    data.write(&options.out, &summary)?;
+    data.write_reports(&options.out, &summary)?;
     Ok(summary)
 }

@@ -448,6 +448,9 @@ pub fn run(options: &SweepOptions) -> Result<Vec<SweepRow>, SweepError> {
             );
         }
         rows.push(row);
+        if summary.interrupted {
+            break;
+        }
     }
     write_markdown(&options.out.join("sweep.md"), &rows, options)?;
     Ok(rows)

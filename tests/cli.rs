@@ -39,6 +39,107 @@ fn two_runs_of_the_closed_loop_are_identical_byte_for_byte() {
     assert!(runs[0] == runs[1], "two runs of ik-follow differ");
 }
 
+/// Data rows in a run's timeseries.csv so far (whole lines only).
+fn rows_written(out: &std::path::Path) -> usize {
+    std::fs::read_to_string(out.join("timeseries.csv"))
+        .map(|t| t.matches('\n').count().saturating_sub(1))
+        .unwrap_or(0)
+}
+
+/// Starts a 120 s run of vision1 into `out` and waits until at least `rows` rows are on disk,
+/// noting how many rows each growth of the file brought.
+fn start_run(out: &std::path::Path, rows: usize) -> (std::process::Child, Vec<usize>) {
+    let child = Command::new(env!("CARGO_BIN_EXE_armsight"))
+        .args(["run", "vision1", "--quiet", "--out", out.to_str().unwrap()])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .expect("the binary runs");
+    let mut growths = Vec::new();
+    let mut last = 0;
+    let started = std::time::Instant::now();
+    while last < rows {
+        assert!(started.elapsed().as_secs() < 300, "{last} rows after 300 s");
+        std::thread::sleep(std::time::Duration::from_millis(20));
+        let now = rows_written(out);
+        if now > last {
+            growths.push(now - last);
+            last = now;
+        }
+    }
+    (child, growths)
+}
+
+/// The rows of a timeseries.csv: every line whole (the header's fields), one per frame pair from
+/// 1/30 s on, without a gap.
+fn whole_rows(out: &std::path::Path) -> usize {
+    let text = std::fs::read_to_string(out.join("timeseries.csv")).unwrap();
+    assert!(text.ends_with('\n'), "a line cut short");
+    let mut lines = text.lines();
+    let fields = lines.next().unwrap().split(',').count();
+    let mut n = 0;
+    for (i, line) in lines.enumerate() {
+        assert_eq!(line.split(',').count(), fields, "row {i}: {line}");
+        let t: f64 = line.split(',').next().unwrap().parse().unwrap();
+        assert!((t - (i + 1) as f64 / 30.0).abs() < 1e-6, "row {i} at {t} s");
+        n += 1;
+    }
+    n
+}
+
+#[test]
+fn a_killed_run_keeps_its_rows_up_to_the_last_second() {
+    let out = temp_dir("kill9");
+    let (mut child, growths) = start_run(&out, 90);
+    let before = rows_written(&out);
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let after = whole_rows(&out);
+    assert!(
+        after >= before,
+        "{after} rows after the kill, {before} before"
+    );
+    // Flushed every sim second: the file grows by a second of rows (30) at most at a time, so a
+    // kill loses at most the last second and the frames not yet handed on (a few steps).
+    assert!(growths.iter().all(|&g| g <= 31), "{growths:?}");
+    assert!(!out.join("summary.json").exists());
+    std::fs::remove_dir_all(&out).unwrap();
+}
+
+#[test]
+fn sigterm_ends_a_run_cleanly_with_its_reports() {
+    let out = temp_dir("sigterm");
+    let (mut child, _) = start_run(&out, 60);
+    let pid = child.id().to_string();
+    assert!(
+        Command::new("kill")
+            .args(["-TERM", &pid])
+            .status()
+            .unwrap()
+            .success()
+    );
+    let status = child.wait().unwrap();
+    assert!(!status.success(), "an interrupted run exits non-zero");
+    let rows = whole_rows(&out);
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["interrupted"], true);
+    // The figures are over what ran: as many rows as sim time, every estimate among them.
+    let sim_s = summary["sim_s"].as_f64().unwrap();
+    assert!(
+        (rows as f64 - sim_s * 30.0).abs() <= 1.0,
+        "{rows} rows for {sim_s} s"
+    );
+    assert!((2.0..120.0).contains(&sim_s), "{sim_s}");
+    let frames = summary["joints"]["j2"]["frames"].as_u64().unwrap() as usize;
+    assert!(
+        frames <= rows && frames + 10 >= rows,
+        "{frames} estimated of {rows}"
+    );
+    assert!(out.join("plots/joint2.png").is_file());
+    std::fs::remove_dir_all(&out).unwrap();
+}
+
 #[test]
 fn run_writes_timeseries_and_summary() {
     let out = temp_dir("run");

@@ -10,78 +10,110 @@ use super::stats::FkCheck;
 use crate::estimate::end_effector_from_images;
 use crate::robot::{Kinematics, RobotDescription};
 
-/// Writes `timeseries.csv`: one row per recorded instant.
-pub fn write_timeseries(
-    path: &Path,
-    robot: &RobotDescription,
-    camera_names: &[String],
-    rows: &[RecordRow],
-) -> Result<(), ReportError> {
-    let csv_err = |source| ReportError::Csv {
-        file: path.to_path_buf(),
-        source,
-    };
-    let mut writer = csv::Writer::from_path(path).map_err(csv_err)?;
-    let mut header = vec!["time".to_string()];
-    for j in &robot.joints {
-        header.push(format!("{}_cmd", j.name));
-    }
-    for j in &robot.joints {
-        header.push(format!("{}_true", j.name));
-    }
-    for axis in ["x", "y", "z"] {
-        header.push(format!("ee_true_{axis}"));
-    }
-    for axis in ["x", "y", "z"] {
-        header.push(format!("target_true_{axis}"));
-    }
-    for j in &robot.joints {
-        header.push(format!("{}_est", j.name));
-    }
-    for j in &robot.joints {
-        header.push(format!("{}_sigma", j.name));
-    }
-    header.push("residual_px".into());
-    for camera in camera_names {
-        for m in &robot.markers {
-            for f in ["state", "u", "v"] {
-                header.push(format!("{camera}_{}_{f}", m.name));
+/// `timeseries.csv`, written as the run goes: a header, then rows appended and flushed in whole
+/// lines, so that a run stopped at any moment leaves a file whole up to its last flush.
+pub struct TimeseriesWriter {
+    file: std::fs::File,
+    path: std::path::PathBuf,
+    /// Rows formatted since the last flush.
+    pending: csv::Writer<Vec<u8>>,
+    kinematics: Kinematics,
+    columns: usize,
+    target_cameras: usize,
+}
+
+impl TimeseriesWriter {
+    /// Creates the file at `path` and writes the header: the columns of `robot`'s joints and
+    /// markers, per camera of `camera_names`, and per camera how it counted for the target for
+    /// the first `target_cameras` (those that look for one; 0 when there is no target).
+    pub fn create(
+        path: &Path,
+        robot: &RobotDescription,
+        camera_names: &[String],
+        target_cameras: usize,
+    ) -> Result<Self, ReportError> {
+        let io_err = |source| ReportError::Io {
+            file: path.to_path_buf(),
+            source,
+        };
+        let mut header = vec!["time".to_string()];
+        for j in &robot.joints {
+            header.push(format!("{}_cmd", j.name));
+        }
+        for j in &robot.joints {
+            header.push(format!("{}_true", j.name));
+        }
+        for axis in ["x", "y", "z"] {
+            header.push(format!("ee_true_{axis}"));
+        }
+        for axis in ["x", "y", "z"] {
+            header.push(format!("target_true_{axis}"));
+        }
+        for j in &robot.joints {
+            header.push(format!("{}_est", j.name));
+        }
+        for j in &robot.joints {
+            header.push(format!("{}_sigma", j.name));
+        }
+        header.push("residual_px".into());
+        for camera in camera_names {
+            for m in &robot.markers {
+                for f in ["state", "u", "v"] {
+                    header.push(format!("{camera}_{}_{f}", m.name));
+                }
             }
         }
-    }
-    for m in &robot.markers {
-        for axis in ["x", "y", "z"] {
-            header.push(format!("{}_tri_{axis}", m.name));
+        for m in &robot.markers {
+            for axis in ["x", "y", "z"] {
+                header.push(format!("{}_tri_{axis}", m.name));
+            }
         }
-    }
-    // End effector from the estimate (K(q est)) and from the images, the target vision located
-    // and what the images measured of it (pieces of it too), and what the controller used.
-    for what in [
-        "ee_est",
-        "ee_image",
-        "target_est",
-        "target_measured",
-        "control_ee",
-        "control_target",
-    ] {
-        for axis in ["x", "y", "z"] {
-            header.push(format!("{what}_{axis}"));
+        // End effector from the estimate (K(q est)) and from the images, the target vision located
+        // and what the images measured of it (pieces of it too), and what the controller used.
+        for what in [
+            "ee_est",
+            "ee_image",
+            "target_est",
+            "target_measured",
+            "control_ee",
+            "control_target",
+        ] {
+            for axis in ["x", "y", "z"] {
+                header.push(format!("{what}_{axis}"));
+            }
         }
+        let target_cameras = target_cameras.min(camera_names.len());
+        for camera in camera_names.iter().take(target_cameras) {
+            header.push(format!("{camera}_target_state"));
+        }
+        let file = std::fs::File::create(path).map_err(io_err)?;
+        let mut writer = Self {
+            file,
+            path: path.to_path_buf(),
+            pending: csv::Writer::from_writer(Vec::new()),
+            kinematics: Kinematics::new(robot),
+            columns: header.len(),
+            target_cameras,
+        };
+        writer.write_record(&header)?;
+        writer.flush()?;
+        Ok(writer)
     }
-    // How each camera counted for the target, when there is one.
-    let target_cameras = rows
-        .iter()
-        .find_map(|r| r.target_seen.as_ref().map(|t| t.sightings.len()))
-        .unwrap_or(0)
-        .min(camera_names.len());
-    for camera in camera_names.iter().take(target_cameras) {
-        header.push(format!("{camera}_target_state"));
+
+    fn write_record(&mut self, record: &[String]) -> Result<(), ReportError> {
+        self.pending
+            .write_record(record)
+            .map_err(|source| ReportError::Csv {
+                file: self.path.clone(),
+                source,
+            })
     }
-    writer.write_record(&header).map_err(csv_err)?;
-    let kinematics = Kinematics::new(robot);
-    let columns = header.len();
-    let number = |v: f64| format!("{v:.9}");
-    for row in rows {
+
+    /// Formats one row (written at the next [`TimeseriesWriter::flush`]).
+    pub fn row(&mut self, row: &RecordRow) -> Result<(), ReportError> {
+        let (kinematics, columns, target_cameras) =
+            (&self.kinematics, self.columns, self.target_cameras);
+        let number = |v: f64| format!("{v:.9}");
         let mut record = vec![number(row.time)];
         record.extend(row.commanded.iter().map(|&v| number(v)));
         record.extend(row.truth.iter().map(|&v| number(v)));
@@ -112,7 +144,7 @@ pub fn write_timeseries(
             }
             let target = row.target_seen.as_ref();
             point(Some(kinematics.end_effector(&e.q)));
-            point(end_effector_from_images(&kinematics, e));
+            point(end_effector_from_images(kinematics, e));
             point(target.and_then(|t| t.position));
             point(target.and_then(|t| t.measurement.map(|m| m.centre)));
         } else {
@@ -131,12 +163,39 @@ pub fn write_timeseries(
             let seen = row.target_seen.as_ref().and_then(|t| t.sightings.get(c));
             record.push(seen.map(|s| s.seen.name()).unwrap_or_default().into());
         }
-        writer.write_record(&record).map_err(csv_err)?;
+        self.write_record(&record)
     }
-    writer.flush().map_err(|source| ReportError::Io {
-        file: path.to_path_buf(),
-        source,
-    })
+
+    /// Writes the rows formatted so far to the file, in one write of whole lines.
+    pub fn flush(&mut self) -> Result<(), ReportError> {
+        use std::io::Write;
+        let io_err = |source| ReportError::Io {
+            file: self.path.clone(),
+            source,
+        };
+        let formatted = std::mem::replace(&mut self.pending, csv::Writer::from_writer(Vec::new()));
+        let bytes = formatted.into_inner().map_err(|e| io_err(e.into_error()))?;
+        self.file.write_all(&bytes).map_err(io_err)
+    }
+}
+
+/// Writes `timeseries.csv`: one row per recorded instant.
+pub fn write_timeseries(
+    path: &Path,
+    robot: &RobotDescription,
+    camera_names: &[String],
+    rows: &[RecordRow],
+) -> Result<(), ReportError> {
+    // How each camera counted for the target, when there is one.
+    let target_cameras = rows
+        .iter()
+        .find_map(|r| r.target_seen.as_ref().map(|t| t.sightings.len()))
+        .unwrap_or(0);
+    let mut writer = TimeseriesWriter::create(path, robot, camera_names, target_cameras)?;
+    for row in rows {
+        writer.row(row)?;
+    }
+    writer.flush()
 }
 
 /// Writes `fk_table.csv`: one row per held pose.

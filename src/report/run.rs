@@ -20,6 +20,8 @@ use crate::scenario::JointSchedule;
 pub struct RunFacts {
     /// The scenario's name.
     pub scenario: String,
+    /// Whether the run was stopped (SIGINT, SIGTERM) before its end.
+    pub interrupted: bool,
     /// Sim seconds run.
     pub sim_s: f64,
     /// Wall-clock seconds the run took.
@@ -74,6 +76,7 @@ impl<'a> RunData<'a> {
     pub fn summary(&self, facts: RunFacts) -> Summary {
         let RunFacts {
             scenario,
+            interrupted,
             sim_s,
             wall_s,
             captured_frames,
@@ -82,6 +85,7 @@ impl<'a> RunData<'a> {
         } = facts;
         Summary {
             scenario,
+            interrupted,
             robot: self.robot.name.clone(),
             sim_s,
             wall_s,
@@ -100,21 +104,27 @@ impl<'a> RunData<'a> {
         }
     }
 
-    /// Writes every report of the run into `dir`: `timeseries.csv`, `summary.json`, `summary.md`,
-    /// `fk_table.csv` (pose scenarios) and `plots/`.
+    /// Writes every report of the run into `dir`: `timeseries.csv` and the others of
+    /// [`RunData::write_reports`].
     pub fn write(&self, dir: &Path, summary: &Summary) -> Result<(), ReportError> {
-        if let Some(fk) = &summary.fk_check {
-            write_fk_table(&dir.join("fk_table.csv"), self.robot, fk)?;
-        }
-        let plots = dir.join("plots");
-        let reachable: Vec<bool> = self.reach.iter().map(|d| in_reach(*d)).collect();
-        write_tracking_plot(&plots, self.robot, self.rows, &reachable)?;
         write_timeseries(
             &dir.join("timeseries.csv"),
             self.robot,
             self.camera_names,
             self.rows,
         )?;
+        self.write_reports(dir, summary)
+    }
+
+    /// Writes the reports of the run but its time series into `dir`: `summary.json`,
+    /// `summary.md`, `fk_table.csv` (pose scenarios) and `plots/`.
+    pub fn write_reports(&self, dir: &Path, summary: &Summary) -> Result<(), ReportError> {
+        if let Some(fk) = &summary.fk_check {
+            write_fk_table(&dir.join("fk_table.csv"), self.robot, fk)?;
+        }
+        let plots = dir.join("plots");
+        let reachable: Vec<bool> = self.reach.iter().map(|d| in_reach(*d)).collect();
+        write_tracking_plot(&plots, self.robot, self.rows, &reachable)?;
         write_summary(&dir.join("summary.json"), summary)?;
         write_summary_markdown(&dir.join("summary.md"), summary)?;
         write_joint_plots(&plots, self.robot, self.estimated, self.rows)?;

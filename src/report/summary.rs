@@ -11,6 +11,9 @@ use super::stats::{CommandTracking, DetectionCount, EstimateError, FkCheck, Trac
 pub struct Summary {
     /// The scenario's name.
     pub scenario: String,
+    /// Whether the run was stopped (SIGINT, SIGTERM) before its end; its figures are then over
+    /// what ran.
+    pub interrupted: bool,
     /// The robot's name.
     pub robot: String,
     /// Sim seconds run.

@@ -86,10 +86,21 @@ pub enum SegmentError {
         /// Height (px).
         height: u32,
     },
+    /// A width or height of 0.
+    #[error("a frame of {width}x{height} has no pixels")]
+    Empty {
+        /// Width (px).
+        width: u32,
+        /// Height (px).
+        height: u32,
+    },
 }
 
-/// An error unless `rgba` holds `width * height` RGBA8 pixels.
+/// An error unless `rgba` holds `width * height` RGBA8 pixels, at least one.
 fn check_size(rgba: &[u8], width: u32, height: u32) -> Result<(), SegmentError> {
+    if width == 0 || height == 0 {
+        return Err(SegmentError::Empty { width, height });
+    }
     let expected = width as usize * height as usize * 4;
     if rgba.len() == expected {
         Ok(())
@@ -421,13 +432,20 @@ impl Segmenter {
             }
             i
         };
-        for a in 0..pieces.len() {
-            for b in a + 1..pieces.len() {
+        // A sweep along u: only pieces whose u ranges come within the gap can be near (every pair
+        // was compared before, which took seconds on a frame of noise: 150 000 pieces).
+        let mut order: Vec<usize> = (0..pieces.len()).collect();
+        order.sort_by_key(|&i| boxes[i][0]);
+        let mut active: Vec<usize> = Vec::new();
+        for &a in &order {
+            active.retain(|&b| boxes[b][2] + gap >= boxes[a][0]);
+            for &b in &active {
                 if near(&boxes[a], &boxes[b]) {
                     let (ra, rb) = (root(&mut group, a), root(&mut group, b));
                     group[ra.max(rb)] = ra.min(rb);
                 }
             }
+            active.push(a);
         }
         let mut members: std::collections::BTreeMap<usize, Vec<(usize, usize)>> =
             std::collections::BTreeMap::new();
@@ -685,6 +703,22 @@ mod tests {
         let s = Segmenter::new(&palette(), SegmentOptions::default());
         let err = s.segment(&[0u8; 100], 10, 10).unwrap_err();
         assert!(err.to_string().contains("expected 400"), "{err}");
+        // No pixels at all (found by the fuzzer: a width of 0 divided the rows by 0).
+        for (w, h) in [(0, 10), (10, 0), (0, 0)] {
+            let err = s.segment(&[], w, h).unwrap_err();
+            assert_eq!(
+                err,
+                SegmentError::Empty {
+                    width: w,
+                    height: h
+                }
+            );
+            let blob = Blob {
+                area: 1,
+                ..Blob::default()
+            };
+            assert!(s.regions(&[], w, h, 0, &blob).is_err());
+        }
     }
 
     #[test]
