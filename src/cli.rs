@@ -263,6 +263,12 @@ fn run(options: RunOptions) -> Result<(), String> {
             "  {joint} vision vs truth: mean {:.4} rad, rms {:.4}, max {:.4}, sign flips {} ({} frames)",
             e.mean_abs_err, e.rms_err, e.max_abs_err, e.sign_flips, e.frames
         );
+        if e.hidden_frames > 0 {
+            println!(
+                "     while a camera saw nothing of a marker: mean {:.4} rad, max {:.4} ({} frames)",
+                e.hidden_mean_abs_err, e.hidden_max_abs_err, e.hidden_frames
+            );
+        }
     }
     for (camera, markers) in &summary.detections {
         let missed: Vec<String> = markers

@@ -31,6 +31,10 @@ pub const BUILT_IN: &[(&str, &str)] = &[
         "ik-follow-box",
         include_str!("../assets/scenarios/ik-follow-box.ron"),
     ),
+    (
+        "occlusion",
+        include_str!("../assets/scenarios/occlusion.ron"),
+    ),
 ];
 
 /// The longest scenario (sim s): about four months of sim time.

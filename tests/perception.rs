@@ -1,6 +1,7 @@
 //! End to end on real renders: physics, two cameras, segmentation and joint estimation from the
 //! images alone, checked against physics truth.
 
+use armsight::estimate::Visibility;
 use armsight::headless::{drain_frames, rendering_app, run_steps};
 use armsight::report::stats::estimate_errors;
 use armsight::robot::RobotDescription;
@@ -66,4 +67,61 @@ fn a_robot_with_other_links_and_markers_is_estimated_as_well() {
     let robot = RobotDescription::load(std::path::Path::new(file)).expect("a valid robot file");
     assert_eq!(robot.name, "compact");
     meets_the_vision_bar(robot, "vision1", 3);
+}
+
+#[test]
+fn a_marker_hidden_from_one_camera_for_seconds_is_carried_and_found_again() {
+    // The built-in `occlusion`: red behind blue from camera1 for about 3.5 s.
+    let robot = RobotDescription::default_robot();
+    let scenario = Scenario::resolve("occlusion", &robot).unwrap();
+    let steps = scenario.steps_for(scenario.duration);
+    let mut app = rendering_app(robot.clone(), scenario);
+    run_steps(&mut app, steps, |_, _| {});
+    let estimated = estimator_config(
+        app.world().resource::<RobotModel>(),
+        app.world().resource::<ActiveScenario>(),
+    )
+    .estimated;
+    let record = app.world().resource::<RunRecord>();
+    let red = robot.markers.iter().position(|m| m.name == "red").unwrap();
+    let rows: Vec<_> = record
+        .rows
+        .iter()
+        .filter(|r| r.estimate.is_some())
+        .collect();
+    let hidden: Vec<f64> = rows
+        .iter()
+        .filter(|r| {
+            r.estimate.as_ref().unwrap().detections[0][red].visibility == Visibility::Hidden
+        })
+        .map(|r| r.time)
+        .collect();
+    let (first, last) = (hidden[0], *hidden.last().unwrap());
+    assert!(last - first >= 2.0, "hidden from {first} to {last} s");
+    assert_eq!(
+        hidden.len() as f64,
+        ((last - first) * 30.0).round() + 1.0,
+        "one span"
+    );
+    let errors = estimate_errors(&estimated, &record.rows);
+    for (joint, e) in &errors {
+        // Finite and reported while hidden.
+        assert!(e.hidden_frames >= 60, "{joint}: {e:?}");
+        assert!(
+            e.hidden_max_abs_err.is_finite() && e.hidden_max_abs_err < 0.05,
+            "{joint}: {e:?}"
+        );
+    }
+    // Within 0.01 rad of the truth from half a second after red shows again, to the end.
+    for row in rows.iter().filter(|r| r.time >= last + 0.5) {
+        let e = row.estimate.as_ref().unwrap();
+        for (i, (q, truth)) in e.q.iter().zip(&row.truth).enumerate() {
+            assert!(
+                (q - truth).abs() <= 0.01,
+                "joint {} at {} s: {q} vs {truth}",
+                i + 1,
+                row.time
+            );
+        }
+    }
 }

@@ -20,13 +20,20 @@ pub fn write_summary_markdown(path: &Path, summary: &Summary) -> Result<(), Repo
     );
     if !summary.joints.is_empty() {
         md.push_str(
-            "| joint | mean abs err (rad) | RMS (rad) | max abs (rad) | sign flips | frames |\n",
+            "| joint | mean abs err (rad) | RMS (rad) | max abs (rad) | sign flips | frames | a marker hidden: frames, mean, max (rad) |\n",
         );
-        md.push_str("| --- | --- | --- | --- | --- | --- |\n");
+        md.push_str("| --- | --- | --- | --- | --- | --- | --- |\n");
         for (joint, e) in &summary.joints {
             md.push_str(&format!(
-                "| {joint} | {:.4} | {:.4} | {:.4} | {} | {} |\n",
-                e.mean_abs_err, e.rms_err, e.max_abs_err, e.sign_flips, e.frames
+                "| {joint} | {:.4} | {:.4} | {:.4} | {} | {} | {}, {:.4}, {:.4} |\n",
+                e.mean_abs_err,
+                e.rms_err,
+                e.max_abs_err,
+                e.sign_flips,
+                e.frames,
+                e.hidden_frames,
+                e.hidden_mean_abs_err,
+                e.hidden_max_abs_err
             ));
         }
         md.push('\n');

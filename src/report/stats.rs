@@ -36,6 +36,12 @@ pub struct EstimateError {
     pub sign_flips: u64,
     /// Frames estimated.
     pub frames: u64,
+    /// Of those, frames in which a camera saw nothing of some marker.
+    pub hidden_frames: u64,
+    /// Mean |estimate - truth| over those frames (rad; 0 without any).
+    pub hidden_mean_abs_err: f64,
+    /// Largest |estimate - truth| over those frames (rad).
+    pub hidden_max_abs_err: f64,
 }
 
 /// How often one marker was missed by one camera.
@@ -331,6 +337,18 @@ pub fn estimate_errors(estimated: &[bool], rows: &[RecordRow]) -> BTreeMap<Strin
             if errors.is_empty() {
                 return None;
             }
+            // While a camera sees nothing of some marker.
+            let hidden: Vec<f64> = rows
+                .iter()
+                .filter_map(|r| r.estimate.as_ref().map(|e| (e, r)))
+                .filter(|(e, _)| {
+                    e.detections
+                        .iter()
+                        .flatten()
+                        .any(|d| d.visibility == Visibility::Hidden)
+                })
+                .map(|(e, r)| (e.q[i] - r.truth[i]).abs())
+                .collect();
             let n = errors.len() as f64;
             Some((
                 joint_key(i),
@@ -343,6 +361,10 @@ pub fn estimate_errors(estimated: &[bool], rows: &[RecordRow]) -> BTreeMap<Strin
                         .filter(|e| e.abs() > std::f64::consts::FRAC_PI_2)
                         .count() as u64,
                     frames: errors.len() as u64,
+                    hidden_frames: hidden.len() as u64,
+                    hidden_mean_abs_err: hidden.iter().fold(0.0, |a, e| a + e)
+                        / hidden.len().max(1) as f64,
+                    hidden_max_abs_err: hidden.iter().fold(0.0, |m, e| m.max(*e)),
                 },
             ))
         })
