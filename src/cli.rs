@@ -260,8 +260,15 @@ fn run(options: RunOptions) -> Result<(), String> {
     }
     for (joint, e) in &summary.joints {
         println!(
-            "  {joint} vision vs truth: mean {:.4} rad, rms {:.4}, max {:.4}, sign flips {} ({} frames)",
-            e.mean_abs_err, e.rms_err, e.max_abs_err, e.sign_flips, e.frames
+            "  {joint} vision vs truth: mean {:.4} rad, rms {:.4}, max {:.4}, sign flips {} ({} frames), \
+             within 1 / 2 sigma {:.2} / {:.2}",
+            e.mean_abs_err,
+            e.rms_err,
+            e.max_abs_err,
+            e.sign_flips,
+            e.frames,
+            e.within_1_sigma,
+            e.within_2_sigma
         );
         if e.hidden_frames > 0 {
             println!(

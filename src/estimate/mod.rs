@@ -124,6 +124,26 @@ pub fn end_effector_from_images(
 /// only where both estimated it to this (rad): in 99 % of vision2's frames joints 1 and 4 are.
 pub const RATE_SIGMA: f64 = 0.06;
 
+/// The standard deviation (px) of a whole marker's weighted centre residual, for the reported
+/// sigma: the spread of the centres of whole markers about their spheres' image centres.
+pub const PIXEL_SIGMA_PX: f64 = 0.082;
+
+/// The standard deviation (rad) of a held joint (one not estimated) about where it is held, with
+/// its axis horizontal: its motor holds it against gravity only so well (joint2, held at 0 in
+/// vision2 and ik-follow, is off by 0.002 rad in the median). See [`held_sigma`].
+pub const HELD_SIGMA_RAD: f64 = 0.0025;
+/// As [`HELD_SIGMA_RAD`], with the axis vertical: gravity does not turn it (joint1, held in
+/// vision1, is off by 0.0003 rad in the median).
+pub const HELD_VERTICAL_SIGMA_RAD: f64 = 0.0003;
+
+/// The standard deviation (rad) of a held joint about where it is held, from its world `axis`
+/// (unit): between [`HELD_VERTICAL_SIGMA_RAD`] and [`HELD_SIGMA_RAD`] with the axis's horizontal
+/// part, the part that gravity turns.
+pub fn held_sigma(axis: &Vector3<f64>) -> f64 {
+    let horizontal = axis.x.hypot(axis.y).min(1.0);
+    HELD_VERTICAL_SIGMA_RAD + (HELD_SIGMA_RAD - HELD_VERTICAL_SIGMA_RAD) * horizontal
+}
+
 /// Fewest free-rim pixels a partly hidden marker is fitted by (else its centroid counts).
 pub const MIN_RIM_PIXELS: usize = 6;
 
@@ -190,8 +210,8 @@ pub struct JointEstimator {
     cameras: Vec<CameraCalibration>,
     config: EstimatorConfig,
     previous: Vec<f64>,
-    /// The uncertainty of each joint of `previous` (rad), where it was estimated.
-    previous_sigma: Vec<Option<f64>>,
+    /// The fit's spread of each joint of `previous` (rad), where it was estimated.
+    previous_spread: Vec<Option<f64>>,
     /// Per joint, its change per frame between the last two estimates that both measured it to
     /// [`RATE_SIGMA`], for a constant-rate prediction; 0 until there are such.
     rate: Vec<f64>,
@@ -210,7 +230,7 @@ impl JointEstimator {
             radii: robot.markers.iter().map(|m| m.radius).collect(),
             limits: kinematics.limits(),
             previous: config.held.clone(),
-            previous_sigma: vec![None; config.held.len()],
+            previous_spread: vec![None; config.held.len()],
             rate: vec![0.0; config.held.len()],
             kinematics,
             cameras,
@@ -358,18 +378,18 @@ impl JointEstimator {
             }
         }
 
-        let (q, sigma, residual_px) = self.fit(&observations, &start);
+        let (q, spread, sigma, residual_px) = self.fit(&observations, &start);
         // The rate of a joint from this estimate and the one before, where both measured it well:
         // one the images hardly see (joint1 with the arm straight up, a joint whose markers are
         // hidden) would carry its error on as a rate, doubling it in the next frame.
         let measured = |s: Option<f64>| s.is_some_and(|s| s <= RATE_SIGMA);
         for i in 0..q.len() {
-            if measured(sigma[i]) && measured(self.previous_sigma[i]) {
+            if measured(spread[i]) && measured(self.previous_spread[i]) {
                 self.rate[i] = q[i] - self.previous[i];
             }
         }
         self.previous = q.clone();
-        self.previous_sigma = sigma.clone();
+        self.previous_spread = spread;
         let triangulated = self.triangulate(&detections, &rims, &q);
         JointEstimate {
             q,
@@ -386,7 +406,7 @@ impl JointEstimator {
         &self,
         observations: &[Observation],
         start: &[f64],
-    ) -> (Vec<f64>, Vec<Option<f64>>, f64) {
+    ) -> (Vec<f64>, Vec<Option<f64>>, Vec<Option<f64>>, f64) {
         let free: Vec<usize> = (0..start.len())
             .filter(|&i| self.config.estimated[i])
             .collect();
@@ -441,7 +461,7 @@ impl JointEstimator {
         };
         let mut q = start.to_vec();
         if n == 0 || observations.is_empty() {
-            return (q, vec![None; start.len()], 0.0);
+            return (q, vec![None; start.len()], vec![None; start.len()], 0.0);
         }
         let mut r = residuals(&q);
         let mut cost = r.norm_squared();
@@ -495,18 +515,53 @@ impl JointEstimator {
         let m: f64 = observations.iter().map(Observation::weight).sum();
         let image_cost: f64 = r.iter().take(image_residuals).map(|x| x * x).sum();
         let residual_px = (image_cost / m.max(1e-9)).sqrt();
-        // Covariance ~ s^2 (J^T J)^-1, with s the RMS residual (at least a quarter pixel).
+        // The fit's spread, s^2 (J^T J)^-1 with s the RMS residual (at least a quarter pixel):
+        // what the estimator itself goes by (a joint counts as measured for its rate below
+        // RATE_SIGMA on this scale).
         let jtj = jacobian.transpose() * &jacobian;
         let scale = residual_px.max(0.25).powi(2);
         let inverse = jtj.try_inverse();
-        let mut sigma = vec![None; start.len()];
+        let mut spread = vec![None; start.len()];
         for (k, &i) in free.iter().enumerate() {
-            sigma[i] = inverse
+            spread[i] = inverse
                 .as_ref()
                 .map(|inv| (inv[(k, k)].max(0.0) * scale).sqrt())
                 .filter(|s| s.is_finite());
         }
-        (q, sigma, residual_px)
+        // The standard deviation reported: PIXEL_SIGMA_PX on every weighted image residual (the
+        // fit's residual is mostly the models' own misfit, green's rim against the white base,
+        // not the error of the centres), and what the held joints' own deviation from where they
+        // are held (HELD_SIGMA_RAD: they sag under gravity) moves the fitted ones by.
+        let mut sigma = vec![None; start.len()];
+        if let Some(inv) = &inverse {
+            let mut covariance = inv * PIXEL_SIGMA_PX.powi(2);
+            let held: Vec<usize> = (0..start.len())
+                .filter(|&i| !self.config.estimated[i])
+                .collect();
+            if !held.is_empty() {
+                let mut held_jacobian = DMatrix::zeros(r.len(), held.len());
+                for (k, &i) in held.iter().enumerate() {
+                    let mut plus = q.clone();
+                    let mut minus = q.clone();
+                    plus[i] += h;
+                    minus[i] -= h;
+                    held_jacobian
+                        .set_column(k, &((residuals(&plus) - residuals(&minus)) / (2.0 * h)));
+                }
+                // How the fit moves per radian of each held joint, by how far each may be off.
+                let axes = self.kinematics.forward(&q).joint_axes;
+                let off = DMatrix::from_diagonal(&DVector::from_iterator(
+                    held.len(),
+                    held.iter().map(|&i| held_sigma(&axes[i]).powi(2)),
+                ));
+                let moves = inv * (jacobian.transpose() * held_jacobian);
+                covariance += &moves * off * moves.transpose();
+            }
+            for (k, &i) in free.iter().enumerate() {
+                sigma[i] = Some(covariance[(k, k)].max(0.0).sqrt()).filter(|s| s.is_finite());
+            }
+        }
+        (q, spread, sigma, residual_px)
     }
 
     /// Each marker located in 3D from both images alone (see [`locate_sphere`]): by its centroid
@@ -611,6 +666,56 @@ mod tests {
                 let truth = k.marker_centres(&q)[m];
                 assert!((p.unwrap() - truth).norm() < 1e-3, "marker {m}");
             }
+        }
+    }
+
+    /// A standard normal draw (Box-Muller).
+    fn normal(rng: &mut Xorshift) -> f64 {
+        let (u, v) = (rng.uniform().max(1e-300), rng.uniform());
+        (-2.0 * u.ln()).sqrt() * (std::f64::consts::TAU * v).cos()
+    }
+
+    #[test]
+    fn the_sigma_is_calibrated_for_centroids_off_by_the_pixel_noise_it_assumes() {
+        // Every whole marker's centroid off its sphere's image centre by PIXEL_SIGMA_PX per
+        // coordinate, at random: the reported sigma then covers the error as a standard deviation
+        // should (68 % within one, 95 % within two), for all four joints estimated, and for three
+        // with the fourth held off where it is held by its own sigma (HELD_SIGMA_RAD, its axis
+        // horizontal).
+        let q = [0.7, 0.3, -0.4, 0.8];
+        let mut rng = Xorshift::new(3);
+        for (estimated, held_off) in [
+            ([true; 4], 0.0),
+            ([true, false, true, true], HELD_SIGMA_RAD),
+        ] {
+            let (mut within, mut within2, mut n) = (0usize, 0usize, 0usize);
+            for _ in 0..400 {
+                let (mut est, k, cameras, radii) = estimator(estimated);
+                est.previous = q.to_vec();
+                est.config.prior_weight = 0.0;
+                let mut truth = q;
+                truth[1] += held_off * normal(&mut rng);
+                let mut blobs = ideal_blobs(&k, &cameras, &radii, &truth);
+                for b in blobs.iter_mut().flatten() {
+                    b.centroid += Vector2::new(normal(&mut rng), normal(&mut rng)) * PIXEL_SIGMA_PX;
+                }
+                let e = est.estimate(&blobs, &[]);
+                for j in (0..4).filter(|&j| estimated[j]) {
+                    let z = (e.q[j] - truth[j]).abs() / e.sigma[j].unwrap();
+                    within += usize::from(z <= 1.0);
+                    within2 += usize::from(z <= 2.0);
+                    n += 1;
+                }
+            }
+            let (w1, w2) = (within as f64 / n as f64, within2 as f64 / n as f64);
+            assert!(
+                (0.62..=0.74).contains(&w1),
+                "{estimated:?}: {w1} within one sigma"
+            );
+            assert!(
+                (0.92..=0.98).contains(&w2),
+                "{estimated:?}: {w2} within two"
+            );
         }
     }
 

@@ -20,12 +20,12 @@ pub fn write_summary_markdown(path: &Path, summary: &Summary) -> Result<(), Repo
     );
     if !summary.joints.is_empty() {
         md.push_str(
-            "| joint | mean abs err (rad) | RMS (rad) | max abs (rad) | sign flips | frames | a marker hidden: frames, mean, max (rad) |\n",
+            "| joint | mean abs err (rad) | RMS (rad) | max abs (rad) | sign flips | frames | a marker hidden: frames, mean, max (rad) | within 1 / 2 sigma |\n",
         );
-        md.push_str("| --- | --- | --- | --- | --- | --- | --- |\n");
+        md.push_str("| --- | --- | --- | --- | --- | --- | --- | --- |\n");
         for (joint, e) in &summary.joints {
             md.push_str(&format!(
-                "| {joint} | {:.4} | {:.4} | {:.4} | {} | {} | {}, {:.4}, {:.4} |\n",
+                "| {joint} | {:.4} | {:.4} | {:.4} | {} | {} | {}, {:.4}, {:.4} | {:.2} / {:.2} |\n",
                 e.mean_abs_err,
                 e.rms_err,
                 e.max_abs_err,
@@ -33,7 +33,9 @@ pub fn write_summary_markdown(path: &Path, summary: &Summary) -> Result<(), Repo
                 e.frames,
                 e.hidden_frames,
                 e.hidden_mean_abs_err,
-                e.hidden_max_abs_err
+                e.hidden_max_abs_err,
+                e.within_1_sigma,
+                e.within_2_sigma
             ));
         }
         md.push('\n');

@@ -34,6 +34,8 @@ pub struct JointSeries<'a> {
     pub truth: &'a [f64],
     /// Vision's estimate.
     pub estimate: &'a [f64],
+    /// The estimate's standard deviation (NaN where it has none).
+    pub sigma: &'a [f64],
 }
 
 /// One line of a panel: a label for the legend, values (one per time; NaN leaves a gap), colour
@@ -57,6 +59,9 @@ pub struct Panel<'a> {
     pub lines: Vec<Line<'a>>,
     /// Whether the y range is symmetric about zero (error panels).
     pub symmetric: bool,
+    /// How many of the lines, from the first, set the y range (all when `None`); the others are
+    /// drawn where they lie within it.
+    pub range_lines: Option<usize>,
 }
 
 fn plot_error(path: &Path, e: impl std::fmt::Display) -> ReportError {
@@ -87,11 +92,15 @@ fn line<'a, 'b: 'a>(
             runs.push(Vec::new());
         }
     }
-    chart
+    let drawn = chart
         .draw_series(runs.into_iter().map(|run| PathElement::new(run, style)))
-        .map_err(|e| plot_error(path, e))?
-        .label(label)
-        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], style));
+        .map_err(|e| plot_error(path, e))?;
+    // A line without a label (the lower half of a band) has no legend entry.
+    if !label.is_empty() {
+        drawn
+            .label(label)
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], style));
+    }
     Ok(())
 }
 
@@ -114,6 +123,10 @@ pub fn plot_joint(path: &Path, series: &JointSeries) -> Result<(), ReportError> 
         .zip(series.truth)
         .map(|(e, t)| e - t)
         .collect();
+    let band = |k: f64| -> Vec<f64> { series.sigma.iter().map(|s| k * s).collect() };
+    let (one, minus_one, two, minus_two) = (band(1.0), band(-1.0), band(2.0), band(-2.0));
+    let grey = RGBColor(150, 150, 150);
+    let light = RGBColor(205, 205, 205);
     plot_panels(
         path,
         &format!("{}: estimate from the images vs physics truth", series.name),
@@ -136,16 +149,44 @@ pub fn plot_joint(path: &Path, series: &JointSeries) -> Result<(), ReportError> 
                     },
                 ],
                 symmetric: false,
+                range_lines: None,
             },
             Panel {
                 y_desc: "error (rad)",
-                lines: vec![Line {
-                    label: "estimate - truth",
-                    values: &errors,
-                    colour: RGBColor(30, 90, 200),
-                    width: 1,
-                }],
+                lines: vec![
+                    Line {
+                        label: "estimate - truth",
+                        values: &errors,
+                        colour: RGBColor(30, 90, 200),
+                        width: 1,
+                    },
+                    Line {
+                        label: "+- 1 sigma (the estimate's own)",
+                        values: &one,
+                        colour: grey,
+                        width: 1,
+                    },
+                    Line {
+                        label: "",
+                        values: &minus_one,
+                        colour: grey,
+                        width: 1,
+                    },
+                    Line {
+                        label: "+- 2 sigma",
+                        values: &two,
+                        colour: light,
+                        width: 1,
+                    },
+                    Line {
+                        label: "",
+                        values: &minus_two,
+                        colour: light,
+                        width: 1,
+                    },
+                ],
                 symmetric: true,
+                range_lines: Some(1),
             },
         ],
     )
@@ -190,6 +231,7 @@ pub fn plot_panels_shaded(
         let finite = panel
             .lines
             .iter()
+            .take(panel.range_lines.unwrap_or(usize::MAX))
             .flat_map(|l| l.values.iter().copied())
             .filter(|v| v.is_finite());
         let (lo, hi) = finite.fold((f64::MAX, f64::MIN), |(lo, hi), v| (lo.min(v), hi.max(v)));
@@ -230,7 +272,13 @@ pub fn plot_panels_shaded(
         }
         for l in &panel.lines {
             let style = ShapeStyle::from(&l.colour).stroke_width(l.width);
-            line(path, &mut chart, time, l.values, style, l.label)?;
+            // Gaps where a line leaves the panel's range.
+            let inside: Vec<f64> = l
+                .values
+                .iter()
+                .map(|&v| if (lo..=hi).contains(&v) { v } else { f64::NAN })
+                .collect();
+            line(path, &mut chart, time, &inside, style, l.label)?;
         }
         legend(path, &mut chart)?;
     }
@@ -264,6 +312,10 @@ pub fn write_joint_plots(
             .iter()
             .map(|r| r.estimate.as_ref().expect("filtered").q[i])
             .collect();
+        let sigma: Vec<f64> = with_estimate
+            .iter()
+            .map(|r| r.estimate.as_ref().expect("filtered").sigma[i].unwrap_or(f64::NAN))
+            .collect();
         let path = dir.join(format!("{}.png", joint.name));
         plot_joint(
             &path,
@@ -272,6 +324,7 @@ pub fn write_joint_plots(
                 time: &time,
                 truth: &truth,
                 estimate: &estimate,
+                sigma: &sigma,
             },
         )?;
         written.push(path);
@@ -367,6 +420,7 @@ pub fn write_tracking_plot(
                 },
             ],
             symmetric: false,
+            range_lines: None,
         })
         .collect();
     panels.push(Panel {
@@ -378,6 +432,7 @@ pub fn write_tracking_plot(
             width: 1,
         }],
         symmetric: false,
+        range_lines: None,
     });
     // Spans of rows with the target in reach, as the tracking figures count them.
     let mut spans: Vec<(f64, f64)> = Vec::new();

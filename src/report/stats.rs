@@ -42,6 +42,11 @@ pub struct EstimateError {
     pub hidden_mean_abs_err: f64,
     /// Largest |estimate - truth| over those frames (rad).
     pub hidden_max_abs_err: f64,
+    /// Fraction of the frames with a sigma whose |estimate - truth| is at most one sigma (0.68
+    /// for a calibrated, Gaussian one).
+    pub within_1_sigma: f64,
+    /// The same within two sigma (0.95 for a calibrated, Gaussian one).
+    pub within_2_sigma: f64,
 }
 
 /// How often one marker was missed by one camera.
@@ -350,6 +355,17 @@ pub fn estimate_errors(estimated: &[bool], rows: &[RecordRow]) -> BTreeMap<Strin
                 .map(|(e, r)| (e.q[i] - r.truth[i]).abs())
                 .collect();
             let n = errors.len() as f64;
+            // The error in sigmas, where the estimate has one.
+            let z: Vec<f64> = rows
+                .iter()
+                .filter_map(|r| {
+                    let e = r.estimate.as_ref()?;
+                    let s = e.sigma[i].filter(|s| *s > 0.0)?;
+                    Some((e.q[i] - r.truth[i]).abs() / s)
+                })
+                .collect();
+            let within =
+                |k: f64| z.iter().filter(|z| **z <= k).count() as f64 / z.len().max(1) as f64;
             Some((
                 joint_key(i),
                 EstimateError {
@@ -365,6 +381,8 @@ pub fn estimate_errors(estimated: &[bool], rows: &[RecordRow]) -> BTreeMap<Strin
                     hidden_mean_abs_err: hidden.iter().fold(0.0, |a, e| a + e)
                         / hidden.len().max(1) as f64,
                     hidden_max_abs_err: hidden.iter().fold(0.0, |m, e| m.max(*e)),
+                    within_1_sigma: within(1.0),
+                    within_2_sigma: within(2.0),
                 },
             ))
         })
