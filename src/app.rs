@@ -18,6 +18,7 @@ use crate::sim::model::{ActiveScenario, RobotModel};
 use crate::sim::perception::PerceptionPlugin;
 use crate::sim::physics::PhysicsPlugin;
 use crate::sim::record::RecordPlugin;
+use crate::sim::timing::TimingPlugin;
 use crate::sim::visuals::SceneVisualsPlugin;
 use crate::vision::CameraSpec;
 
@@ -70,6 +71,7 @@ impl Plugin for ArmsightPlugin {
                 PhysicsPlugin { timestep: dt },
                 ControlPlugin,
                 RecordPlugin,
+                TimingPlugin,
             ));
         if self.stages == Stages::Physics {
             return;

@@ -17,7 +17,7 @@ use bevy::winit::WinitPlugin;
 
 use crate::app::{ArmsightPlugin, Stages};
 use crate::report::csv::TimeseriesWriter;
-use crate::report::{ReportError, RunData, RunFacts, Summary};
+use crate::report::{ReportError, RunData, RunFacts, Summary, Timing};
 use crate::robot::{DescriptionError, RobotDescription};
 use crate::scenario::{MAX_DURATION_S, Scenario, ScenarioError};
 use crate::sim::capture::{CameraRig, CaptureQueue, CpuFrame, CurrentFrames};
@@ -25,6 +25,7 @@ use crate::sim::clock::SimClock;
 use crate::sim::model::{ActiveScenario, RobotModel};
 use crate::sim::perception::estimator_config;
 use crate::sim::record::RunRecord;
+use crate::sim::timing::{StageTimes, UpdateTimes};
 
 /// What to run and where to write it.
 #[derive(Clone, Debug)]
@@ -227,13 +228,69 @@ fn plain_log_lines(_: &mut App) -> Option<bevy::log::BoxedFmtLayer> {
 /// with every camera off). Nothing of ours changes an asset in those steps, and Bevy's own loads
 /// that the scene needs are done before them, so the render world misses no asset event it needs.
 pub fn step(app: &mut App) {
+    let waited = Instant::now();
     wait_for_due_frames(app);
+    let waited = waited.elapsed().as_secs_f64();
     let clock = *app.world().resource::<SimClock>();
     let renders = app.world().contains_resource::<CaptureQueue>();
-    if renders && clock.step > 0 && !clock.next_is_capture_step() && render_settled(app) {
+    let started = Instant::now();
+    let main_only =
+        renders && clock.step > 0 && !clock.next_is_capture_step() && render_settled(app);
+    if main_only {
         app.main_mut().update();
     } else {
         app.update();
+    }
+    let took = started.elapsed().as_secs_f64();
+    let mut times = app.world_mut().get_resource_or_init::<UpdateTimes>();
+    let kind = if main_only {
+        &mut times.main_only
+    } else {
+        &mut times.full
+    };
+    kind.0 += 1;
+    kind.1 += took;
+    times.waiting += waited;
+}
+
+/// Where the wall time of a headless run with the cameras went, per frame pair (see [`Timing`]).
+fn timing(world: &World, wall_s: f64) -> Timing {
+    let stages = world
+        .get_resource::<StageTimes>()
+        .cloned()
+        .unwrap_or_default();
+    let updates = world
+        .get_resource::<UpdateTimes>()
+        .copied()
+        .unwrap_or_default();
+    let queue = world.get_resource::<CaptureQueue>();
+    let pairs = queue.map_or(0, |q| q.pairs_completed);
+    let per_pair = |s: f64| s * 1e3 / pairs.max(1) as f64;
+    let (main_n, main_s) = updates.main_only;
+    let (full_n, full_s) = updates.full;
+    let main_average = if main_n > 0 {
+        main_s / main_n as f64
+    } else {
+        0.0
+    };
+    let main_world = main_s + full_n as f64 * main_average;
+    let frames = queue.map_or(0, |q| q.timings.frames).max(1) as f64;
+    Timing {
+        frame_pairs: pairs,
+        wall: per_pair(wall_s),
+        drive: per_pair(stages.of("drive")),
+        physics: per_pair(stages.of("physics")),
+        capture: per_pair(stages.of("capture")),
+        segment: per_pair(stages.of("segment") - stages.regions),
+        regions: per_pair(stages.regions),
+        estimate: per_pair(stages.of("estimate")),
+        control: per_pair(stages.of("control")),
+        record: per_pair(stages.of("record")),
+        main_world_rest: per_pair((main_world - stages.total()).max(0.0)),
+        render_world: per_pair((full_s - full_n as f64 * main_average).max(0.0)),
+        waiting: per_pair(updates.waiting),
+        request_to_arrival: queue.map_or(0.0, |q| q.timings.request_to_arrival_s) * 1e3 / frames,
+        copy: queue.map_or(0.0, |q| q.timings.copy_s) * 1e3 / frames,
     }
 }
 
@@ -520,6 +577,7 @@ pub fn run(options: &RunOptions) -> Result<Summary, RunError> {
             .map_or(0, |q| q.pairs_completed),
         physics_steps: clock.step,
         physics_hz,
+        timing: options.capture.then(|| timing(app.world(), wall_s)),
     });
     data.write_reports(&options.out, &summary)?;
     Ok(summary)

@@ -201,6 +201,15 @@ pub struct EstimatorConfig {
     pub prior_weight: f64,
 }
 
+/// One frame's fit: the joint angles, the fit's own spread and the reported sigma per joint
+/// (rad, where estimated), and the RMS image residual (px).
+struct Fit {
+    q: Vec<f64>,
+    spread: Vec<Option<f64>>,
+    sigma: Vec<Option<f64>>,
+    residual_px: f64,
+}
+
 /// Fits joint angles to marker blobs, frame after frame.
 #[derive(Clone, Debug)]
 pub struct JointEstimator {
@@ -378,7 +387,12 @@ impl JointEstimator {
             }
         }
 
-        let (q, spread, sigma, residual_px) = self.fit(&observations, &start);
+        let Fit {
+            q,
+            spread,
+            sigma,
+            residual_px,
+        } = self.fit(&observations, &start);
         // The rate of a joint from this estimate and the one before, where both measured it well:
         // one the images hardly see (joint1 with the arm straight up, a joint whose markers are
         // hidden) would carry its error on as a rate, doubling it in the next frame.
@@ -402,11 +416,7 @@ impl JointEstimator {
     }
 
     /// Levenberg-Marquardt over the estimated joints.
-    fn fit(
-        &self,
-        observations: &[Observation],
-        start: &[f64],
-    ) -> (Vec<f64>, Vec<Option<f64>>, Vec<Option<f64>>, f64) {
+    fn fit(&self, observations: &[Observation], start: &[f64]) -> Fit {
         let free: Vec<usize> = (0..start.len())
             .filter(|&i| self.config.estimated[i])
             .collect();
@@ -461,7 +471,12 @@ impl JointEstimator {
         };
         let mut q = start.to_vec();
         if n == 0 || observations.is_empty() {
-            return (q, vec![None; start.len()], vec![None; start.len()], 0.0);
+            return Fit {
+                q,
+                spread: vec![None; start.len()],
+                sigma: vec![None; start.len()],
+                residual_px: 0.0,
+            };
         }
         let mut r = residuals(&q);
         let mut cost = r.norm_squared();
@@ -561,7 +576,12 @@ impl JointEstimator {
                 sigma[i] = Some(covariance[(k, k)].max(0.0).sqrt()).filter(|s| s.is_finite());
             }
         }
-        (q, spread, sigma, residual_px)
+        Fit {
+            q,
+            spread,
+            sigma,
+            residual_px,
+        }
     }
 
     /// Each marker located in 3D from both images alone (see [`locate_sphere`]): by its centroid

@@ -21,7 +21,7 @@ pub use stats::{
     CommandTracking, DetectionCount, EstimateError, FK_SETTLE_S, FkCheck, FkRow, SETTLE_S,
     TRACKING_SETTLE_S, Tracking, blind_cameras, joint_key,
 };
-pub use summary::Summary;
+pub use summary::{Summary, Timing};
 
 #[cfg(not(target_arch = "wasm32"))]
 pub use error::ReportError;

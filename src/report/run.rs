@@ -11,7 +11,7 @@ use super::stats::{
     SETTLE_S, TRACKING_SETTLE_S, command_tracking, detection_counts, estimate_errors,
     estimated_frames, fk_check, in_reach, mean_residual_px, reach_distances, tracking,
 };
-use super::summary::{Summary, write_summary};
+use super::summary::{Summary, Timing, write_summary};
 use crate::robot::RobotDescription;
 use crate::scenario::JointSchedule;
 
@@ -32,6 +32,8 @@ pub struct RunFacts {
     pub physics_steps: u64,
     /// Physics steps per sim second.
     pub physics_hz: f64,
+    /// Where the wall time went, for runs with the cameras.
+    pub timing: Option<Timing>,
 }
 
 /// A run's rows with what is needed to read them: the input of every report.
@@ -82,6 +84,7 @@ impl<'a> RunData<'a> {
             captured_frames,
             physics_steps,
             physics_hz,
+            timing,
         } = facts;
         Summary {
             scenario,
@@ -101,6 +104,7 @@ impl<'a> RunData<'a> {
             mean_residual_px: mean_residual_px(self.rows),
             tracking: tracking(self.rows, &self.reach, TRACKING_SETTLE_S),
             fk_check: fk_check(self.robot, self.schedule, self.rows),
+            timing_ms: timing,
         }
     }
 

@@ -43,6 +43,9 @@ pub struct Summary {
     /// Closed-loop tracking of the target (controlled scenarios only).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub tracking: Option<Tracking>,
+    /// Where the wall time went, per frame pair (runs with the cameras only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub timing_ms: Option<Timing>,
     /// The forward-kinematics check of held poses (pose-sequence scenarios only).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub fk_check: Option<FkCheck>,
@@ -59,4 +62,42 @@ pub fn write_summary(
         file: path.to_path_buf(),
         source,
     })
+}
+
+/// Where a headless run's wall time went, in ms per frame pair (per camera frame for the last
+/// two). The stages' figures are clock readings between the stages of the fixed step; the render
+/// world's is the full updates' time less what a main-world-only update takes on average.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct Timing {
+    /// Frame pairs the figures are divided by.
+    pub frame_pairs: u64,
+    /// All of it.
+    pub wall: f64,
+    /// The Drive stage.
+    pub drive: f64,
+    /// The Physics stage (rapier and the joints' motors).
+    pub physics: f64,
+    /// The Capture stage (handing on the pairs that came back).
+    pub capture: f64,
+    /// The Segment stage, less its regions.
+    pub segment: f64,
+    /// The Segment stage's regions and free rims.
+    pub regions: f64,
+    /// The Estimate stage (joints, target, track).
+    pub estimate: f64,
+    /// The Control stage.
+    pub control: f64,
+    /// The Record stage.
+    pub record: f64,
+    /// The rest of the main world's updates (Bevy's own schedules, the capture request).
+    pub main_world_rest: f64,
+    /// The render world: drawing both cameras, their readback, the update's fixed cost.
+    pub render_world: f64,
+    /// Rendering without advancing sim time, for a pair not back in time.
+    pub waiting: f64,
+    /// From a frame's request to its arrival on the CPU, per camera frame (spans updates: not
+    /// part of the sum).
+    pub request_to_arrival: f64,
+    /// Stripping a readback's row padding, per camera frame.
+    pub copy: f64,
 }

@@ -6,6 +6,7 @@ use bevy::prelude::*;
 
 use super::capture::{CameraRig, CurrentFrames};
 use super::model::{ActiveScenario, RobotModel};
+use super::timing::StageTimes;
 use crate::PipelineStage;
 use crate::estimate::target::{MarkerScene, TargetLocator, TargetObservation};
 use crate::estimate::track::TargetTrack;
@@ -162,7 +163,9 @@ pub fn segment_frames(
     perception: Option<Res<Perception>>,
     mut segmented: ResMut<SegmentedFrames>,
     mut latest: ResMut<LatestEstimate>,
+    times: Option<ResMut<StageTimes>>,
 ) {
+    let mut regions_s = 0.0;
     segmented.pairs.clear();
     let Some(perception) = perception else {
         return;
@@ -174,6 +177,7 @@ pub fn segment_frames(
             let mut regions = Vec::with_capacity(pair.len());
             for f in pair {
                 let b = segmenter.segment(&f.rgba, f.width, f.height)?;
+                let started = bevy::platform::time::Instant::now();
                 regions.push(
                     b.iter()
                         .enumerate()
@@ -182,6 +186,7 @@ pub fn segment_frames(
                         })
                         .collect::<Result<Vec<_>, _>>()?,
                 );
+                regions_s += started.elapsed().as_secs_f64();
                 blobs.push(b);
             }
             Ok::<_, crate::vision::segment::SegmentError>(SegmentedPair {
@@ -197,6 +202,9 @@ pub fn segment_frames(
                 latest.failed += 1;
             }
         }
+    }
+    if let Some(mut times) = times {
+        times.regions += regions_s;
     }
 }
 
