@@ -211,16 +211,29 @@ fn header() -> Vec<String> {
         .collect()
 }
 
-/// A signal within `[lo, hi]`: a sine with random amplitude (30 - 90 % of the half range), centre,
-/// period (8 - 40 s) and phase.
+/// A signal within `[lo, hi]` that starts at 0, where the arm starts: a sine with random
+/// amplitude (30 - 90 % of the half range), centre (within the amplitude of 0), period (8 - 40 s),
+/// and the phase, of the two that start it at 0, drawn at random. (A random phase would start
+/// the command away from where the arm is, which the motors reach in a few frames, straight up,
+/// where no image shows joint1.)
 fn random_sine(rng: &mut Xorshift, (lo, hi): (f64, f64)) -> Signal {
     let half = 0.5 * (hi - lo);
     let amplitude = half * rng.range(0.3, 0.9);
+    let (from, to) = (
+        (lo + amplitude).max(-amplitude),
+        (hi - amplitude).min(amplitude),
+    );
+    let offset = rng.range(from, to.max(from));
+    let start = (-offset / amplitude).clamp(-1.0, 1.0).asin();
+    let phase = match rng.uniform() < 0.5 {
+        true => start,
+        false => std::f64::consts::PI - start,
+    };
     Signal::Sine {
         amplitude,
         period: rng.range(8.0, 40.0),
-        phase: rng.range(0.0, TAU),
-        offset: rng.range(lo + amplitude, hi - amplitude),
+        phase: phase.rem_euclid(TAU),
+        offset,
     }
 }
 
@@ -351,10 +364,16 @@ pub fn draw(
         }
     };
     // A target in every scenario (vision sees it even where nothing follows it), its path of a
-    // random kind per coordinate, in the frame of joint1.
-    let (cx, cz) = (rng.range(-1.0, 1.0), 4.5 + rng.range(-0.5, 1.0));
-    let (x, kx) = random_path(&mut rng, cx, 3.5, duration);
-    let (y, ky) = random_path(&mut rng, 0.0, 3.5, duration);
+    // random kind per coordinate about a centre 3 - 5 m out from joint1's axis and 5 - 7 m up, in
+    // the frame of joint1: in and out of reach.
+    let (azimuth, out) = (rng.range(0.0, TAU), rng.range(3.0, 5.0));
+    let (cx, cy, cz) = (
+        out * azimuth.cos(),
+        out * azimuth.sin(),
+        rng.range(5.0, 7.0),
+    );
+    let (x, kx) = random_path(&mut rng, cx, 2.0, duration);
+    let (y, ky) = random_path(&mut rng, cy, 2.0, duration);
     let (z, kz) = random_path(&mut rng, cz, 1.2, duration);
     if kind.starts_with("follow") {
         description = format!(
@@ -610,6 +629,12 @@ mod tests {
             for i in 0..200 {
                 let (s, kind) = draw(&robot, 11, i, 30.0);
                 s.validate(&robot).unwrap_or_else(|e| panic!("{i}: {e:?}"));
+                // The joints start where the arm starts.
+                if let JointMotion::Signals(signals) = &s.joints {
+                    for signal in signals.values() {
+                        assert!(signal.value(0.0).abs() < 1e-9, "{i}: {signal:?}");
+                    }
+                }
                 assert_eq!((s, kind.clone()), draw(&robot, 11, i, 30.0));
                 kinds.insert(kind);
             }
