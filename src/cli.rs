@@ -30,6 +30,16 @@ enum Command {
         /// A robot description file instead of the built-in ivr2021.
         #[arg(long)]
         robot: Option<PathBuf>,
+        /// Close the window after this many wall seconds, printing how many frame pairs were
+        /// processed (after the screenshot, if asked).
+        #[arg(long, value_name = "S")]
+        exit_after: Option<f64>,
+        /// Save a screenshot of the window here when it closes (with --exit-after).
+        #[arg(long, value_name = "FILE")]
+        screenshot: Option<PathBuf>,
+        /// Folder for screenshots (F12) and recorded camera frames.
+        #[arg(long, default_value = "out/window")]
+        out: PathBuf,
     },
     /// Run a scenario headless and write timeseries.csv and summary.json.
     Run {
@@ -150,8 +160,25 @@ pub fn main() -> ExitCode {
     let result = match cli.command.unwrap_or(Command::View {
         scenario: DEFAULT_SCENARIO.into(),
         robot: None,
+        exit_after: None,
+        screenshot: None,
+        out: PathBuf::from("out/window"),
     }) {
-        Command::View { scenario, robot } => view(&scenario, robot),
+        Command::View {
+            scenario,
+            robot,
+            exit_after,
+            screenshot,
+            out,
+        } => view(
+            &scenario,
+            robot,
+            armsight::ui::window::WindowOptions {
+                exit_after,
+                screenshot,
+                out,
+            },
+        ),
         Command::Run {
             scenario,
             duration,
@@ -212,7 +239,21 @@ pub fn main() -> ExitCode {
     }
 }
 
-fn view(scenario: &str, robot: Option<PathBuf>) -> Result<(), String> {
+fn view(
+    scenario: &str,
+    robot: Option<PathBuf>,
+    options: armsight::ui::window::WindowOptions,
+) -> Result<(), String> {
+    if let Some(s) = options.exit_after
+        && !(s.is_finite() && s > 0.0)
+    {
+        return Err(format!(
+            "--exit-after must be a positive number of seconds, got {s}"
+        ));
+    }
+    if options.screenshot.is_some() && options.exit_after.is_none() {
+        return Err("--screenshot is taken at --exit-after: give both".into());
+    }
     if cfg!(target_os = "linux")
         && std::env::var_os("DISPLAY").is_none()
         && std::env::var_os("WAYLAND_DISPLAY").is_none()
@@ -225,7 +266,7 @@ fn view(scenario: &str, robot: Option<PathBuf>) -> Result<(), String> {
     }
     let robot = headless::load_robot(robot.as_deref()).map_err(|e| e.to_string())?;
     let scenario = Scenario::resolve(scenario, &robot).map_err(|e| e.to_string())?;
-    armsight::ui::window_app(robot, scenario).run();
+    armsight::ui::window_app(robot, scenario, options).run();
     Ok(())
 }
 

@@ -51,6 +51,10 @@ pub struct Marker {
 #[derive(Component, Clone, Copy, Debug, Default)]
 pub struct TargetSphere;
 
+/// Everything a scenario's start spawns (the arm, the target, the ground): what a restart removes.
+#[derive(Component, Clone, Copy, Debug, Default)]
+pub struct SceneEntity;
+
 /// The orange box beside the target (the 2020 edition's distractor), when the scenario asks.
 #[derive(Component, Clone, Copy, Debug, Default)]
 pub struct DistractorBox;
@@ -82,6 +86,7 @@ pub fn spawn_arm(mut commands: Commands, model: Res<RobotModel>, scenario: Res<A
         let is_root = link.name == robot.root;
         let mut entity = commands.spawn((
             Name::new(link.name.clone()),
+            SceneEntity,
             LinkBody { index },
             robot_to_bevy_transform(&pose.links[index]),
             if is_root {
@@ -145,12 +150,14 @@ pub fn spawn_arm(mut commands: Commands, model: Res<RobotModel>, scenario: Res<A
     if let Some(target) = &scenario.scenario.target {
         commands.spawn((
             Name::new("target"),
+            SceneEntity,
             TargetSphere,
             Transform::from_translation(target_translation(&model, target, 0.0)),
         ));
         if target.distractor_box {
             commands.spawn((
                 Name::new("distractor box"),
+                SceneEntity,
                 DistractorBox,
                 distractor_transform(&model, target, 0.0),
             ));

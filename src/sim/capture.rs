@@ -78,6 +78,9 @@ pub struct CaptureQueue {
     last_capture_index: Option<u64>,
     /// Per camera: (frame, time, step, wall instant of the request) of requests not yet read back.
     pending: Vec<VecDeque<(u64, f64, u64, Instant)>>,
+    /// Per camera: how many of the oldest pending requests belong to a run since restarted; their
+    /// readbacks are dropped as they come.
+    stale: Vec<usize>,
     /// Per camera: frames read back and waiting for their partner.
     unpaired: Vec<VecDeque<CpuFrame>>,
     /// Complete pairs not yet taken by the Capture stage, oldest first.
@@ -113,13 +116,25 @@ impl CaptureQueue {
         self.pending.iter().map(VecDeque::len).sum()
     }
 
+    /// Forgets the frames of the run so far, for a restart: those not back yet are dropped as
+    /// they come, the others at once; the capture count starts again.
+    pub fn forget(&mut self) {
+        self.stale = self.pending.iter().map(VecDeque::len).collect();
+        self.unpaired.iter_mut().for_each(VecDeque::clear);
+        self.arrived.clear();
+        self.last_capture_index = None;
+        self.next_frame = 0;
+    }
+
     /// Whether a frame pair due at the Capture stage of physics step `step` (see
     /// [`SimClock::handover_step`]) has not come back yet.
     pub fn missing_by(&self, clock: &SimClock, step: u64) -> bool {
-        self.pending
-            .iter()
-            .flatten()
-            .any(|&(_, _, s, _)| clock.handover_step(s) <= step)
+        self.pending.iter().enumerate().any(|(c, pending)| {
+            pending
+                .iter()
+                .skip(self.stale.get(c).copied().unwrap_or(0))
+                .any(|&(_, _, s, _)| clock.handover_step(s) <= step)
+        })
     }
 }
 
@@ -141,6 +156,7 @@ impl Plugin for CapturePlugin {
         app.insert_resource(CameraRig::new(self.specs.clone()))
             .insert_resource(CaptureQueue {
                 pending: vec![VecDeque::new(); self.specs.len()],
+                stale: vec![0; self.specs.len()],
                 unpaired: vec![VecDeque::new(); self.specs.len()],
                 ..default()
             })
@@ -250,6 +266,10 @@ fn on_readback(
         warn!("{}: a readback arrived that was not asked for", spec.name);
         return;
     };
+    if let Some(stale) = queue.stale.get_mut(camera.index).filter(|s| **s > 0) {
+        *stale -= 1;
+        return;
+    }
     let Some(rgba) = strip_row_padding(&event.data, spec.width, spec.height) else {
         warn!(
             "{}: readback of {} bytes does not fit {}x{} RGBA",

@@ -7,6 +7,7 @@ use bevy::prelude::*;
 use super::arm::{JointCommand, RobotJoint};
 use super::capture::CameraRig;
 use super::clock::SimClock;
+use super::drive::JointOverride;
 use super::model::{ActiveScenario, RobotModel};
 use super::perception::{LatestEstimate, TargetTracking};
 use crate::PipelineStage;
@@ -36,7 +37,8 @@ impl Plugin for ControlPlugin {
     }
 }
 
-fn setup_control(
+/// Builds the controller of a controlled scenario.
+pub fn setup_control(
     mut commands: Commands,
     model: Res<RobotModel>,
     scenario: Res<ActiveScenario>,
@@ -66,7 +68,7 @@ fn setup_control(
 /// Plans from a new estimate, if one came, steering for where perception's track puts the target,
 /// then commands every joint along the reference for the next physics step.
 pub fn control_joints(
-    clock: Res<SimClock>,
+    (clock, manual): (Res<SimClock>, Option<Res<JointOverride>>),
     (latest, tracking): (Option<Res<LatestEstimate>>, Option<Res<TargetTracking>>),
     control: Option<ResMut<Control>>,
     mut joints: Query<(&RobotJoint, &mut JointCommand)>,
@@ -74,6 +76,10 @@ pub fn control_joints(
     let Some(mut control) = control else {
         return;
     };
+    // Joints set by hand are the Drive stage's.
+    if manual.is_some() {
+        return;
+    }
     let now = clock.time();
     if let Some((t, estimate)) = latest.as_ref().and_then(|l| l.estimate.as_ref())
         && control.used.is_none_or(|used| *t > used)

@@ -12,6 +12,7 @@ pub mod model;
 pub mod perception;
 pub mod physics;
 pub mod record;
+pub mod restart;
 pub mod timing;
 pub mod visuals;
 

@@ -126,7 +126,8 @@ pub fn estimator_config(model: &RobotModel, scenario: &ActiveScenario) -> Estima
     }
 }
 
-fn setup_perception(
+/// Builds the segmenter, the estimator and the target's locator and track for the scenario.
+pub fn setup_perception(
     mut commands: Commands,
     model: Res<RobotModel>,
     scenario: Res<ActiveScenario>,

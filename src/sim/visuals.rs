@@ -8,7 +8,7 @@ use bevy::render::render_resource::{AsBindGroup, ShaderType};
 use bevy::shader::Shader;
 use bevy::shader::ShaderRef;
 
-use super::arm::{DistractorBox, LinkBody, Marker, SpawnArm, TargetSphere};
+use super::arm::{DistractorBox, LinkBody, Marker, SceneEntity, SpawnArm, TargetSphere};
 use super::frame::{robot_to_bevy_transform, robot_to_bevy_vector};
 use super::light::{LightChange, SceneLight};
 use super::model::{ActiveScenario, RobotModel};
@@ -35,7 +35,8 @@ pub struct LambertMaterial {
 }
 
 impl LambertMaterial {
-    fn new(colour: Rgb, light: &SceneLight) -> Self {
+    /// A material of `colour` lit by `light`.
+    pub fn new(colour: Rgb, light: &SceneLight) -> Self {
         let mut m = Self {
             params: LambertParams {
                 colour: Vec4::new(colour.0 as f32, colour.1 as f32, colour.2 as f32, 1.0),
@@ -158,6 +159,7 @@ pub fn dress_scene(
     // Ground: a plane through the robot frame's origin, normal +z.
     commands.spawn((
         Name::new("ground"),
+        SceneEntity,
         Mesh3d(meshes.add(Plane3d::new(Vec3::Z, Vec2::splat(40.0)))),
         MeshMaterial3d(matte(Rgb(0.3, 0.3, 0.3))),
         robot_to_bevy_transform(&nalgebra::Isometry3::identity()),

@@ -1,59 +1,97 @@
-//! The visual sim: a window with the arm, an orbit camera and a readout of the run.
+//! The visual sim: a window with the arm, an orbit camera, and (natively) the panels of
+//! [`window`]; in the browser, the page around the canvas ([`web`]). Sim time is paced by [`pace`].
 
+pub mod pace;
+pub mod seen;
 #[cfg(target_arch = "wasm32")]
 pub mod web;
+#[cfg(not(target_arch = "wasm32"))]
+pub mod window;
 
 use bevy::input::mouse::{AccumulatedMouseMotion, AccumulatedMouseScroll};
 use bevy::prelude::*;
 
-use crate::PipelineStage;
+use bevy::camera::visibility::RenderLayers;
+
 use crate::app::ArmsightPlugin;
+use crate::report::RecordRow;
 use crate::robot::RobotDescription;
 use crate::scenario::Scenario;
-use crate::sim::arm::{JointCommand, JointState, RobotJoint};
-#[cfg(not(target_arch = "wasm32"))]
-use crate::sim::capture::{CameraRig, CaptureCamera};
+use crate::sim::arm::TargetSphere;
 use crate::sim::clock::SimClock;
-use crate::sim::frame::{robot_to_bevy_point, robot_to_bevy_vector};
+use crate::sim::drive::TargetOverride;
+use crate::sim::frame::{bevy_to_robot_point, robot_to_bevy_point, robot_to_bevy_vector};
 use crate::sim::model::{ActiveScenario, RobotModel};
-use crate::sim::perception::LatestEstimate;
+use crate::sim::perception::TargetTracking;
 use crate::sim::record::RunRecord;
+use crate::sim::visuals::LambertMaterial;
+use pace::PacePlugin;
 
-/// An app with a window that runs `scenario` in real time.
-pub fn window_app(robot: RobotDescription, scenario: Scenario) -> App {
+/// An app with a window that runs `scenario`, paced (see [`pace`]); natively with the panels of
+/// [`window`] (their options in `options`).
+pub fn window_app(
+    robot: RobotDescription,
+    scenario: Scenario,
+    #[cfg(not(target_arch = "wasm32"))] options: window::WindowOptions,
+) -> App {
     let mut app = App::new();
-    app.add_plugins(DefaultPlugins.set(WindowPlugin {
-        primary_window: Some(Window {
-            title: format!("armsight - {}", scenario.name),
-            canvas: Some("#armsight".into()),
-            fit_canvas_to_parent: true,
-            ..default()
-        }),
-        ..default()
-    }))
-    .add_plugins((ArmsightPlugin::new(robot, scenario), ViewerPlugin))
+    // Without pipelined rendering: on two cores the main world and the render world only contend,
+    // and the camera frames come back an update sooner.
+    app.add_plugins(
+        DefaultPlugins
+            .set(WindowPlugin {
+                primary_window: Some(Window {
+                    title: format!("armsight - {}", scenario.name),
+                    canvas: Some("#armsight".into()),
+                    fit_canvas_to_parent: true,
+                    resolution: bevy::window::WindowResolution::new(1600, 900),
+                    ..default()
+                }),
+                ..default()
+            })
+            .build()
+            .disable::<bevy::render::pipelined_rendering::PipelinedRenderingPlugin>(),
+    )
+    .add_plugins((
+        ArmsightPlugin::new(robot, scenario),
+        ViewerPlugin,
+        PacePlugin { wall_clock: true },
+    ))
     // A window runs without end: keep the last minute of rows (at 30 frame pairs per second).
     .insert_resource(RunRecord {
         rows: Vec::new(),
         limit: Some(1800),
     });
+    #[cfg(not(target_arch = "wasm32"))]
+    app.insert_resource(options)
+        .add_plugins(window::PanelsPlugin);
     app
 }
 
-/// The window's camera and readout.
+/// The window's 3D view: an orbit camera, the target dragged by hand, and a ghost where the
+/// target's track predicts it (seen by the view only, not by the cameras vision works on).
 pub struct ViewerPlugin;
 
 impl Plugin for ViewerPlugin {
     fn build(&self, app: &mut App) {
-        app.init_resource::<TruthHistory>()
+        app.init_resource::<TargetDrag>()
             .add_systems(Startup, spawn_viewer)
-            .add_systems(FixedUpdate, keep_truth.in_set(PipelineStage::Record))
-            .add_systems(Update, (orbit_camera, pause_on_space));
-        // The browser build shows the readout and the camera images in the page (see `web`).
-        #[cfg(not(target_arch = "wasm32"))]
-        app.add_systems(PostStartup, spawn_camera_panes)
-            .add_systems(Update, update_readout);
+            .add_systems(Update, (drag_target, orbit_camera, place_ghost).chain());
     }
+}
+
+/// The render layer of what only the window's view shows (the track's ghost).
+pub const VIEW_ONLY_LAYER: usize = 1;
+
+/// The target's ghost: where its track predicts it now.
+#[derive(Component, Clone, Copy, Debug)]
+pub struct TrackGhost;
+
+/// A drag of the target in the 3D view: the depth of its plane along the view's axis.
+#[derive(Resource, Clone, Copy, Debug, Default)]
+pub struct TargetDrag {
+    /// Whether a drag is under way.
+    pub dragging: bool,
 }
 
 /// A camera circling a focus point: drag with the left mouse button to turn, scroll to zoom.
@@ -82,12 +120,12 @@ impl OrbitCamera {
     }
 }
 
-/// The text in the window's corner.
-#[cfg(not(target_arch = "wasm32"))]
-#[derive(Component)]
-struct Readout;
-
-fn spawn_viewer(mut commands: Commands) {
+fn spawn_viewer(
+    mut commands: Commands,
+    mut meshes: ResMut<Assets<Mesh>>,
+    mut materials: ResMut<Assets<LambertMaterial>>,
+    light: Option<Res<crate::sim::light::SceneLight>>,
+) {
     let orbit = OrbitCamera {
         focus: nalgebra::Point3::new(0.0, 0.0, 5.0),
         distance: 24.0,
@@ -100,70 +138,135 @@ fn spawn_viewer(mut commands: Commands) {
     } else {
         bevy::render::view::Tonemapping::default()
     };
-    commands.spawn((Camera3d::default(), tonemapping, orbit.transform(), orbit));
-    #[cfg(not(target_arch = "wasm32"))]
     commands.spawn((
-        Readout,
-        Text::new(""),
-        TextFont {
-            font_size: bevy::text::FontSize::Px(16.0),
-            ..default()
-        },
-        TextColor(Color::BLACK),
-        Node {
-            position_type: PositionType::Absolute,
-            top: Val::Px(10.0),
-            left: Val::Px(10.0),
-            max_width: Val::Px(640.0),
-            ..default()
-        },
+        Camera3d::default(),
+        tonemapping,
+        orbit.transform(),
+        orbit,
+        RenderLayers::from_layers(&[0, VIEW_ONLY_LAYER]),
+        // Multisampling triples the view's cost on a software renderer.
+        bevy::render::view::Msaa::Off,
+    ));
+    // The ghost: a pale sphere, smaller than the target, for the view alone.
+    let light = light.map(|l| *l).unwrap_or_default();
+    commands.spawn((
+        Name::new("track ghost"),
+        TrackGhost,
+        Mesh3d(meshes.add(Sphere::new(0.15).mesh().uv(16, 8))),
+        MeshMaterial3d(materials.add(LambertMaterial::new(
+            crate::robot::description::Rgb(0.95, 0.95, 0.95),
+            &light,
+        ))),
+        Transform::default(),
+        Visibility::Hidden,
+        RenderLayers::layer(VIEW_ONLY_LAYER),
     ));
 }
 
-/// Both capture cameras' images, as picture-in-picture panes along the window's right edge.
-#[cfg(not(target_arch = "wasm32"))]
-fn spawn_camera_panes(mut commands: Commands, cameras: Query<&CaptureCamera>, rig: Res<CameraRig>) {
-    let mut cameras: Vec<_> = cameras.iter().collect();
-    cameras.sort_by_key(|c| c.index);
-    let pane = 260.0;
-    for (slot, camera) in cameras.into_iter().enumerate() {
-        let spec = &rig.specs[camera.index];
-        let height = pane * spec.height as f32 / spec.width as f32;
-        commands
-            .spawn(Node {
-                position_type: PositionType::Absolute,
-                right: Val::Px(10.0),
-                top: Val::Px(10.0 + slot as f32 * (height + 34.0)),
-                flex_direction: FlexDirection::Column,
-                ..default()
-            })
-            .with_children(|pane_node| {
-                pane_node.spawn((
-                    Text::new(format!("{} ({}x{})", spec.name, spec.width, spec.height)),
-                    TextFont {
-                        font_size: bevy::text::FontSize::Px(14.0),
-                        ..default()
-                    },
-                    TextColor(Color::BLACK),
-                ));
-                pane_node.spawn((
-                    ImageNode::new(camera.image.clone()),
-                    Node {
-                        width: Val::Px(pane),
-                        height: Val::Px(height),
-                        ..default()
-                    },
-                ));
-            });
+/// Moves the ghost to where the target's track predicts the target now.
+fn place_ghost(
+    clock: Res<SimClock>,
+    tracking: Option<Res<TargetTracking>>,
+    mut ghost: Query<(&mut Transform, &mut Visibility), With<TrackGhost>>,
+) {
+    let predicted = tracking.and_then(|t| t.track.predict(clock.time()));
+    for (mut transform, mut visibility) in &mut ghost {
+        match predicted {
+            Some(p) => {
+                transform.translation = robot_to_bevy_point(&p);
+                *visibility = Visibility::Visible;
+            }
+            None => *visibility = Visibility::Hidden,
+        }
     }
+}
+
+/// Where the pointer's ray meets the plane through `point` facing the view: (origin, direction)
+/// of the ray in Bevy's frame, and the plane's normal.
+fn ray_plane(origin: Vec3, direction: Vec3, point: Vec3, normal: Vec3) -> Option<Vec3> {
+    let denominator = direction.dot(normal);
+    if denominator.abs() < 1e-6 {
+        return None;
+    }
+    let t = (point - origin).dot(normal) / denominator;
+    (t > 0.0).then(|| origin + direction * t)
+}
+
+/// With the target moved by hand: a left drag that starts on it moves it on the plane through it
+/// facing the view; the wheel while dragging moves it nearer or further.
+#[allow(clippy::too_many_arguments)]
+fn drag_target(
+    buttons: Res<ButtonInput<MouseButton>>,
+    scroll: Res<AccumulatedMouseScroll>,
+    windows: Query<&Window, With<bevy::window::PrimaryWindow>>,
+    cameras: Query<(&Camera, &GlobalTransform), With<OrbitCamera>>,
+    target: Query<&Transform, With<TargetSphere>>,
+    (mut by_hand, model, scenario): (
+        Option<ResMut<TargetOverride>>,
+        Res<RobotModel>,
+        Res<ActiveScenario>,
+    ),
+    mut drag: ResMut<TargetDrag>,
+) {
+    let Some(by_hand) = by_hand.as_mut() else {
+        drag.dragging = false;
+        return;
+    };
+    let (Ok(window), Ok((camera, view)), Ok(target)) =
+        (windows.single(), cameras.single(), target.single())
+    else {
+        return;
+    };
+    let Some(ray) = window
+        .cursor_position()
+        .and_then(|c| camera.viewport_to_world(view, c).ok())
+    else {
+        return;
+    };
+    let radius = scenario.scenario.target.as_ref().map_or(0.25, |t| t.radius) as f32;
+    let centre = target.translation;
+    if buttons.just_pressed(MouseButton::Left) {
+        // On the target: the ray passes within its radius (and a margin) of its centre.
+        let to = centre - ray.origin;
+        let along = to.dot(*ray.direction);
+        let miss = (to - *ray.direction * along).length();
+        drag.dragging = along > 0.0 && miss <= radius + 0.4;
+    }
+    if !buttons.pressed(MouseButton::Left) {
+        drag.dragging = false;
+        return;
+    }
+    if !drag.dragging {
+        return;
+    }
+    let normal = *view.forward();
+    let mut point = ray_plane(ray.origin, *ray.direction, centre, normal).unwrap_or(centre);
+    if scroll.delta.y != 0.0 {
+        point += normal * scroll.delta.y * -0.3;
+    }
+    let p = bevy_to_robot_point(point).coords - model.kinematics.reference_origin();
+    by_hand.position = [p.x, p.y, p.z];
 }
 
 fn orbit_camera(
     buttons: Res<ButtonInput<MouseButton>>,
     motion: Res<AccumulatedMouseMotion>,
     scroll: Res<AccumulatedMouseScroll>,
+    drag: Res<TargetDrag>,
+    #[cfg(not(target_arch = "wasm32"))] mut contexts: bevy_egui::EguiContexts,
     mut cameras: Query<(&mut OrbitCamera, &mut Transform)>,
 ) {
+    // The pointer is the panels' or the target's.
+    #[cfg(not(target_arch = "wasm32"))]
+    if contexts
+        .ctx_mut()
+        .is_ok_and(|ctx| ctx.is_pointer_over_egui() || ctx.egui_wants_pointer_input())
+    {
+        return;
+    }
+    if drag.dragging {
+        return;
+    }
     for (mut orbit, mut transform) in &mut cameras {
         if buttons.pressed(MouseButton::Left) {
             orbit.yaw -= motion.delta.x as f64 * 0.005;
@@ -177,143 +280,55 @@ fn orbit_camera(
     }
 }
 
-/// Space pauses and resumes the sim.
-fn pause_on_space(keys: Res<ButtonInput<KeyCode>>, mut time: ResMut<Time<Virtual>>) {
-    if keys.just_pressed(KeyCode::Space) {
-        if time.is_paused() {
-            time.unpause();
-        } else {
-            time.pause();
-        }
-    }
-}
-
 /// The readout's text: the scenario, the time, and per joint the command, the truth and vision's
-/// estimate with its error; then what vision made of the target.
+/// estimate with its error, all of the newest frame pair processed (`row`, one instant); then what
+/// vision made of the target.
 pub fn readout_text(
-    clock: &SimClock,
+    time: f64,
     scenario: &ActiveScenario,
     model: &RobotModel,
-    joints: &[(RobotJoint, JointCommand, JointState)],
-    latest: Option<&LatestEstimate>,
-    truth: &TruthHistory,
+    row: Option<&RecordRow>,
+    processed: u64,
     paused: bool,
 ) -> String {
-    let estimate = latest.and_then(|l| l.estimate.as_ref());
-    // The truth at the estimate's frames' time, for its error (frames arrive a little later).
-    let truth_then = estimate.and_then(|(t, _)| truth.at(*t));
     let mut text = format!(
-        "{}  t = {:.2} s{}\n{}\n\njoint    command    true  estimate   error\n",
+        "{}  t = {time:.2} s{}\n{}\n\n",
         scenario.scenario.name,
-        clock.time(),
         if paused { "  (paused)" } else { "" },
         scenario.scenario.description
     );
-    for (joint, command, state) in joints {
-        let i = joint.index;
+    let Some((row, e)) = row.and_then(|r| r.estimate.as_ref().map(|e| (r, e))) else {
+        text.push_str("no frame pair processed yet");
+        return text;
+    };
+    text.push_str(&format!(
+        "at t = {:.3} s (the newest frame pair processed)\njoint    command     true  estimate   sigma    error\n",
+        row.time
+    ));
+    for (i, joint) in model.description.joints.iter().enumerate() {
         text.push_str(&format!(
-            "{:<8} {:>+8.3}  {:>+8.3}",
-            model.description.joints[i].name, command.angle, state.angle
+            "{:<8} {:>+8.3} {:>+8.3} {:>+9.3} {:>7} {:>+8.4}\n",
+            joint.name,
+            row.commanded[i],
+            row.truth[i],
+            e.q[i],
+            e.sigma[i].map_or("-".into(), |s| format!("{s:.4}")),
+            e.q[i] - row.truth[i]
         ));
-        // The estimate is of frames taken a little earlier; its error is against the truth then.
-        if let Some((_, e)) = estimate {
-            text.push_str(&format!("  {:>+8.3}", e.q[i]));
-            if let Some(angles) = truth_then {
-                text.push_str(&format!("  {:>+7.3}", e.q[i] - angles[i]));
-            }
-        }
-        text.push('\n');
     }
-    if let Some(latest) = latest {
-        text.push_str(&format!("\n{} frame pairs processed", latest.processed));
-        if let Some((_, e)) = estimate {
-            text.push_str(&format!(", fit residual {:.2} px", e.residual_px));
-        }
-        if let (Some(p), Some((_, e))) = (
-            latest.target.as_ref().and_then(|(_, t)| t.position),
-            estimate,
-        ) {
-            let ee = model.kinematics.end_effector(&e.q);
-            text.push_str(&format!(
-                "\ntarget seen at ({:.2}, {:.2}, {:.2}), end effector {:.3} m from it (vision)",
-                p.x,
-                p.y,
-                p.z,
-                (ee - p).norm()
-            ));
-        }
+    text.push_str(&format!(
+        "\n{processed} frame pairs processed, fit residual {:.2} px",
+        e.residual_px
+    ));
+    if let Some(p) = row.target_seen.as_ref().and_then(|t| t.position) {
+        let ee = model.kinematics.end_effector(&e.q);
+        text.push_str(&format!(
+            "\ntarget seen at ({:.2}, {:.2}, {:.2}), end effector {:.3} m from it (vision)",
+            p.x,
+            p.y,
+            p.z,
+            (ee - p).norm()
+        ));
     }
-    text.push_str("\n\ndrag: turn   scroll: zoom   space: pause");
     text
-}
-
-/// The true joint angles of the last few seconds, step by step, for the readout's errors (the
-/// estimate shown is of frames taken some steps before). Display only: nothing estimates from it.
-#[derive(Resource, Debug, Default)]
-pub struct TruthHistory {
-    steps: std::collections::VecDeque<(f64, Vec<f64>)>,
-}
-
-/// Seconds of truth the readout keeps.
-const TRUTH_KEPT_S: f64 = 5.0;
-
-impl TruthHistory {
-    /// The true angles at sim time `t`, if still kept.
-    pub fn at(&self, t: f64) -> Option<&[f64]> {
-        self.steps
-            .iter()
-            .rev()
-            .find(|(time, _)| (time - t).abs() < 1e-9)
-            .map(|(_, q)| q.as_slice())
-    }
-}
-
-fn keep_truth(
-    clock: Res<SimClock>,
-    joints: Query<(&RobotJoint, &JointCommand, &JointState)>,
-    mut history: ResMut<TruthHistory>,
-) {
-    let angles = joint_rows(&joints)
-        .iter()
-        .map(|(_, _, s)| s.angle)
-        .collect();
-    history.steps.push_back((clock.time(), angles));
-    while history
-        .steps
-        .front()
-        .is_some_and(|(t, _)| *t < clock.time() - TRUTH_KEPT_S)
-    {
-        history.steps.pop_front();
-    }
-}
-
-/// The joints' command and true state, in joint order.
-pub fn joint_rows(
-    joints: &Query<(&RobotJoint, &JointCommand, &JointState)>,
-) -> Vec<(RobotJoint, JointCommand, JointState)> {
-    let mut rows: Vec<_> = joints.iter().map(|(j, c, s)| (*j, *c, *s)).collect();
-    rows.sort_by_key(|(j, _, _)| j.index);
-    rows
-}
-
-#[cfg(not(target_arch = "wasm32"))]
-fn update_readout(
-    (clock, scenario, model): (Res<SimClock>, Res<ActiveScenario>, Res<RobotModel>),
-    joints: Query<(&RobotJoint, &JointCommand, &JointState)>,
-    (latest, truth): (Option<Res<LatestEstimate>>, Res<TruthHistory>),
-    time: Res<Time<Virtual>>,
-    mut readout: Query<&mut Text, With<Readout>>,
-) {
-    let text = readout_text(
-        &clock,
-        &scenario,
-        &model,
-        &joint_rows(&joints),
-        latest.as_deref(),
-        &truth,
-        time.is_paused(),
-    );
-    for mut t in &mut readout {
-        t.0.clone_from(&text);
-    }
 }
