@@ -173,7 +173,7 @@ pub fn main() -> ExitCode {
         } => view(
             &scenario,
             robot,
-            armsight::ui::window::WindowOptions {
+            armsight::ui::display::WindowOptions {
                 exit_after,
                 screenshot,
                 out,
@@ -242,7 +242,7 @@ pub fn main() -> ExitCode {
 fn view(
     scenario: &str,
     robot: Option<PathBuf>,
-    options: armsight::ui::window::WindowOptions,
+    options: armsight::ui::display::WindowOptions,
 ) -> Result<(), String> {
     if let Some(s) = options.exit_after
         && !(s.is_finite() && s > 0.0)

@@ -187,7 +187,7 @@ fn view_for(scenario: &str, seconds: &str) -> (String, image::RgbaImage) {
 
 #[test]
 fn the_window_shows_its_panels_and_the_markers_and_says_how_fast_it_ran() {
-    let (stdout, image) = view_for("ik-follow", "12");
+    let (stdout, image) = view_for("ik-follow-box", "12");
     // `window: N frame pairs in W s (R per second)`.
     let line = stdout
         .lines()

@@ -65,6 +65,53 @@ try {
     errors.push(`only ${frames} frame pairs processed in ${TIMEOUT_MS / 1000} s`);
   }
 
+  // The page's controls: a step while paused processes exactly one more frame pair; the joints
+  // by hand move the commanded pose; the class overlay and the error plot draw.
+  const frameCount = async () => Number(await page.evaluate(() => document.body.dataset.frames));
+  await page.click("#pause");
+  await page.waitForTimeout(1500);
+  const before = await frameCount();
+  await page.click("#step");
+  const stepStarted = Date.now();
+  while ((await frameCount()) === before && Date.now() - stepStarted < 30_000) {
+    await page.waitForTimeout(250);
+  }
+  await page.waitForTimeout(1500);
+  const after = await frameCount();
+  console.log(`check: one step while paused: ${before} -> ${after} frame pairs`);
+  if (after !== before + 1) errors.push(`a step processed ${after - before} frame pairs, not 1`);
+
+  await page.check("#manual");
+  await page.$eval("#sliders input", (s) => {
+    s.value = "0.6";
+    s.dispatchEvent(new Event("input"));
+  });
+  await page.click("#pause");
+  const manualStarted = Date.now();
+  let commanded = [];
+  while (Date.now() - manualStarted < 60_000) {
+    commanded = (await page.evaluate(() => document.body.dataset.commanded ?? "")).split(",").map(Number);
+    if (Math.abs(commanded[0] - 0.6) < 0.01) break;
+    await page.waitForTimeout(500);
+  }
+  console.log(`check: joint1 set by hand to 0.6, commanded ${commanded[0]}`);
+  if (!(Math.abs(commanded[0] - 0.6) < 0.01)) errors.push(`joint1 by hand: commanded ${commanded[0]}, not 0.6`);
+
+  await page.check("[data-overlay=classes]");
+  await page.waitForTimeout(3000);
+  const drawn = await page.evaluate(() => {
+    const lit = (id) => {
+      const c = document.getElementById(id);
+      const d = c.getContext("2d").getImageData(0, 0, c.width, c.height).data;
+      let n = 0;
+      for (let i = 0; i < d.length; i += 4) if (d[i] + d[i + 1] + d[i + 2] > 120) n += 1;
+      return n;
+    };
+    return { plot: lit("plot"), camera1: lit("camera1") };
+  });
+  console.log(`check: bright pixels on the error plot ${drawn.plot}, on camera1 ${drawn.camera1}`);
+  if (drawn.plot < 50) errors.push(`the error plot is empty (${drawn.plot} bright pixels)`);
+
   const png = await page.screenshot({ path: screenshot });
   console.log(`check: screenshot ${screenshot}`);
   // Count the marker colours on the screenshot, decoded by the page itself. A pixel counts for a

@@ -84,7 +84,7 @@ pub const MAX_CONTROL_RATE: f64 = 1.5;
 /// The share of a joint's own speed limit that a branch change goes at: at the whole of it
 /// (5 rad/s) the swing's pull on a frozen joint kicked it 0.3 - 0.66 rad off in one random sweep
 /// scenario, and vision, which holds it at 0, lost the arm.
-pub const SWING_SHARE: f64 = 0.6;
+pub const SWING_SHARE: f64 = 0.8;
 
 /// Half the range of joint `i` (rad), at least 1e-6.
 pub(super) fn half_range(limits: &[(f64, f64)], i: usize) -> f64 {

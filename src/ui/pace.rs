@@ -3,7 +3,7 @@
 //! is processed (sim time slows where the machine cannot keep up, and the real-time factor says
 //! so), or, in real time, captures the machine has no time for are skipped and counted.
 
-use std::time::Instant;
+use bevy::platform::time::Instant;
 
 use bevy::prelude::*;
 use bevy::time::TimeUpdateStrategy;

@@ -14,6 +14,7 @@ use super::seen::{
     History, Overlays, PLOT_SPAN_S, Seen, SeenPlugin, Shape, class_colours, forget_seen,
     overlay_shapes, pane_pixels,
 };
+use crate::report::RecordRow;
 use crate::scenario::Scenario;
 use crate::sim::capture::CameraRig;
 use crate::sim::drive::JointOverride;
@@ -353,8 +354,9 @@ fn draw_plot(
     let (Some(first), Some(last)) = (history.samples.front(), history.samples.back()) else {
         return;
     };
-    let t1 = last.time.max(first.time + 1.0);
-    let t0 = t1 - PLOT_SPAN_S;
+    // The last PLOT_SPAN_S, or what there is of it (at least 5 s).
+    let t0 = first.time.max(last.time - PLOT_SPAN_S);
+    let t1 = last.time.max(t0 + 5.0);
     // A symmetric range that holds every error shown, at least +-1 mrad.
     let top = history
         .samples
@@ -421,7 +423,7 @@ fn write_readout(
     (record, latest, pace): (Res<RunRecord>, Option<Res<LatestEstimate>>, Res<Pace>),
 ) {
     let row = record.rows.iter().rev().find(|r| r.estimate.is_some());
-    let text = super::readout_text(
+    let text = readout_text(
         clock.time(),
         &scenario,
         &model,
@@ -432,4 +434,57 @@ fn write_readout(
     if let Some(readout) = document().and_then(|d| d.get_element_by_id("readout")) {
         readout.set_text_content(Some(&text));
     }
+}
+
+/// The readout's text: the scenario, the time, and per joint the command, the truth and vision's
+/// estimate with its error, all of the newest frame pair processed (`row`, one instant); then what
+/// vision made of the target.
+fn readout_text(
+    time: f64,
+    scenario: &ActiveScenario,
+    model: &RobotModel,
+    row: Option<&RecordRow>,
+    processed: u64,
+    paused: bool,
+) -> String {
+    let mut text = format!(
+        "{}  t = {time:.2} s{}\n{}\n\n",
+        scenario.scenario.name,
+        if paused { "  (paused)" } else { "" },
+        scenario.scenario.description
+    );
+    let Some((row, e)) = row.and_then(|r| r.estimate.as_ref().map(|e| (r, e))) else {
+        text.push_str("no frame pair processed yet");
+        return text;
+    };
+    text.push_str(&format!(
+        "at t = {:.3} s (the newest frame pair processed)\njoint    command     true  estimate   sigma    error\n",
+        row.time
+    ));
+    for (i, joint) in model.description.joints.iter().enumerate() {
+        text.push_str(&format!(
+            "{:<8} {:>+8.3} {:>+8.3} {:>+9.3} {:>7} {:>+8.4}\n",
+            joint.name,
+            row.commanded[i],
+            row.truth[i],
+            e.q[i],
+            e.sigma[i].map_or("-".into(), |s| format!("{s:.4}")),
+            e.q[i] - row.truth[i]
+        ));
+    }
+    text.push_str(&format!(
+        "\n{processed} frame pairs processed, fit residual {:.2} px",
+        e.residual_px
+    ));
+    if let Some(p) = row.target_seen.as_ref().and_then(|t| t.position) {
+        let ee = model.kinematics.end_effector(&e.q);
+        text.push_str(&format!(
+            "\ntarget seen at ({:.2}, {:.2}, {:.2}), end effector {:.3} m from it (vision)",
+            p.x,
+            p.y,
+            p.z,
+            (ee - p).norm()
+        ));
+    }
+    text
 }
