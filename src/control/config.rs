@@ -34,7 +34,7 @@ pub struct ControllerConfig {
     /// [`MAX_CONTROL_RATE`] if lower, so that the cameras (30 frames/s) can follow the arm.
     pub velocity_limits: Vec<f64>,
     /// Per joint, the speed commanded at most while the arm changes branch (rad/s): a share
-    /// ([`SWING_SHARE`]) of the joint's own limit, so that a change the limits force is short.
+    /// (`SWING_SHARE`) of the joint's own limit, so that a change the limits force is short.
     pub swing_velocity_limits: Vec<f64>,
 }
 

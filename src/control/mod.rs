@@ -374,8 +374,8 @@ mod tests {
     fn on_the_assignments_path_the_arm_is_on_the_target_or_as_close_as_it_can_be() {
         // Joint2 frozen, a perfect plant and view, the assignment's 120 s: in reach the end
         // effector is on the target; out of reach, it holds the closest pose but for the swings
-        // that joint1's limits force (five here, each 0.4 - 0.7 s, the end effector up to 1.9 m
-        // further from the target than the closest pose while it swings: 0.17 m RMS in all).
+        // that joint1's limits force (five here, each under a second, the end effector far from
+        // the target while it swings).
         let robot = robot();
         let k = Kinematics::new(&robot);
         let reach = crate::robot::Reach::new(&k, &[false, true, false, false]);

@@ -68,6 +68,7 @@ pub struct DisplayPace {
 }
 
 /// Decides whether this update draws the window (first in each update).
+#[allow(clippy::type_complexity)]
 fn pace_display(
     mut display: ResMut<DisplayPace>,
     pace: Res<Pace>,

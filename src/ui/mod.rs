@@ -1,5 +1,6 @@
-//! The visual sim: a window with the arm, an orbit camera, and (natively) the panels of
-//! [`window`]; in the browser, the page around the canvas ([`web`]). Sim time is paced by [`pace`].
+//! The visual sim: a window with the arm, an orbit camera ([`view`]), and natively the panels of
+//! [`window`]; in the browser, the page around the canvas (`web`, in that build only). Sim time
+//! is paced by [`pace`].
 
 #[cfg(not(target_arch = "wasm32"))]
 pub mod display;

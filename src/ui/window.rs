@@ -187,11 +187,8 @@ fn panels_ui(
         Res<LatestEstimate>,
     ),
     (mut panels, seen, history): (Option<ResMut<Panels>>, Res<Seen>, Res<History>),
-    (rig, perception, tracking): (
-        Option<Res<CameraRig>>,
-        Option<Res<Perception>>,
-        Option<Res<TargetTracking>>,
-    ),
+    (rig, perception): (Option<Res<CameraRig>>, Option<Res<Perception>>),
+    tracking: Option<Res<TargetTracking>>,
     (manual, by_hand): (Option<Res<JointOverride>>, Option<Res<TargetOverride>>),
     mut commands: Commands,
     (options, mut display): (Res<WindowOptions>, ResMut<DisplayPace>),
@@ -423,6 +420,22 @@ fn panels_ui(
         .as_ref()
         .map_or(Vec::new(), |p| class_colours(robot, &p.segmenter));
     let target_radius = scenario.scenario.target.as_ref().map_or(0.25, |t| t.radius);
+    // What each pane draws over its image, for the pane and its enlarged view.
+    let shapes: Vec<Vec<_>> = rig.as_ref().map_or(Vec::new(), |rig| {
+        (0..seen.frames.len())
+            .map(|c| {
+                overlay_shapes(
+                    c,
+                    &seen,
+                    &panels.overlays,
+                    &colours,
+                    rig,
+                    &model,
+                    target_radius,
+                )
+            })
+            .collect()
+    });
     // New images for the panes only when the window is drawn.
     if display.drawing
         && (textures.version != seen.version || textures.images.len() != seen.frames.len())
@@ -477,16 +490,12 @@ fn panels_ui(
                     panels.enlarged = Some(c);
                     textures.version = u64::MAX;
                 }
-                let shapes = overlay_shapes(
-                    c,
-                    &seen,
-                    &panels.overlays,
-                    &colours,
-                    rig,
-                    &model,
-                    target_radius,
+                draw_shapes(
+                    ui.painter(),
+                    response.rect,
+                    spec.width as f32,
+                    shapes.get(c).map_or(&[], Vec::as_slice),
                 );
-                draw_shapes(ui.painter(), response.rect, spec.width as f32, &shapes);
             }
         })
         .response
@@ -505,16 +514,12 @@ fn panels_ui(
                     let size = egui::vec2(spec.width as f32, spec.height as f32);
                     let response =
                         ui.add(egui::Image::new((texture, size)).sense(egui::Sense::click()));
-                    let shapes = overlay_shapes(
-                        c,
-                        &seen,
-                        &panels.overlays,
-                        &colours,
-                        rig,
-                        &model,
-                        target_radius,
+                    draw_shapes(
+                        ui.painter(),
+                        response.rect,
+                        spec.width as f32,
+                        shapes.get(c).map_or(&[], Vec::as_slice),
                     );
-                    draw_shapes(ui.painter(), response.rect, spec.width as f32, &shapes);
                     if response.clicked() {
                         panels.enlarged = None;
                         textures.version = u64::MAX;
