@@ -396,6 +396,11 @@ impl Scenario {
         (self.physics_hz / self.capture_hz).round().max(1.0) as u64
     }
 
+    /// Whether vision estimates the joint named `joint`: the named ones, or all when it names none.
+    pub fn estimates(&self, joint: &str) -> bool {
+        self.estimate.is_empty() || self.estimate.iter().any(|n| n == joint)
+    }
+
     /// Whether the joints are commanded by the control stage rather than by the scenario.
     pub fn is_controlled(&self) -> bool {
         matches!(self.joints, JointMotion::Follow { .. })

@@ -113,13 +113,12 @@ impl Plugin for PerceptionPlugin {
 
 /// Which joints a scenario estimates: the named ones, or all when it names none.
 pub fn estimator_config(model: &RobotModel, scenario: &ActiveScenario) -> EstimatorConfig {
-    let names = &scenario.scenario.estimate;
     EstimatorConfig {
         estimated: model
             .description
             .joints
             .iter()
-            .map(|j| names.is_empty() || names.contains(&j.name))
+            .map(|j| scenario.scenario.estimates(&j.name))
             .collect(),
         held: vec![0.0; model.description.joints.len()],
         prior_weight: PRIOR_WEIGHT,

@@ -55,10 +55,7 @@ pub fn live_plots(
     scenario: &ActiveScenario,
 ) {
     let estimated: Vec<usize> = (0..robot.joints.len())
-        .filter(|&i| {
-            scenario.scenario.estimate.is_empty()
-                || scenario.scenario.estimate.contains(&robot.joints[i].name)
-        })
+        .filter(|&i| scenario.scenario.estimates(&robot.joints[i].name))
         .collect();
     let follow = scenario.scenario.is_controlled();
     let plots = estimated.len() + 1 + usize::from(follow);

@@ -346,10 +346,7 @@ fn draw_plot(
     g.fill_rect(0.0, 0.0, w, h);
     let joints = &model.description.joints;
     let estimated: Vec<usize> = (0..joints.len())
-        .filter(|&i| {
-            scenario.scenario.estimate.is_empty()
-                || scenario.scenario.estimate.contains(&joints[i].name)
-        })
+        .filter(|&i| scenario.scenario.estimates(&joints[i].name))
         .collect();
     let (Some(first), Some(last)) = (history.samples.front(), history.samples.back()) else {
         return;
