@@ -492,7 +492,6 @@ pub fn run(options: &RunOptions) -> Result<Summary, RunError> {
         &camera_names,
         target_cameras,
     )?;
-    let mut streamed = 0usize;
     let mut flushed_at = 0.0;
     let mut interrupted = false;
     loop {
@@ -521,6 +520,7 @@ pub fn run(options: &RunOptions) -> Result<Summary, RunError> {
         }
         let clock = *app.world().resource::<SimClock>();
         let rows = &app.world().resource::<RunRecord>().rows;
+        let mut streamed = 0;
         while let Some(row) = rows.get(streamed) {
             let row_step = (row.time / clock.dt).round() as u64;
             if options.capture && clock.handover_step(row_step) > clock.step {
@@ -529,6 +529,7 @@ pub fn run(options: &RunOptions) -> Result<Summary, RunError> {
             timeseries.row(row)?;
             streamed += 1;
         }
+        app.world_mut().resource_mut::<RunRecord>().settle(streamed);
         if clock.time() >= flushed_at + 1.0 {
             timeseries.flush()?;
             flushed_at = clock.time();
@@ -537,13 +538,7 @@ pub fn run(options: &RunOptions) -> Result<Summary, RunError> {
     if options.capture && !interrupted {
         save(drain_frames(&mut app, 100));
     }
-    for row in app
-        .world()
-        .resource::<RunRecord>()
-        .rows
-        .iter()
-        .skip(streamed)
-    {
+    for row in &app.world().resource::<RunRecord>().rows {
         timeseries.row(row)?;
     }
     timeseries.flush()?;
@@ -557,14 +552,14 @@ pub fn run(options: &RunOptions) -> Result<Summary, RunError> {
     let active = app.world().resource::<ActiveScenario>();
     let estimated = estimator_config(app.world().resource::<RobotModel>(), active).estimated;
     let frozen = active.scenario.joints.frozen(&robot);
-    let record = app.world().resource::<RunRecord>();
+    let rows = app.world().resource::<RunRecord>().all_rows();
     let data = RunData::new(
         &robot,
         &active.schedule,
         &frozen,
         &camera_names,
         &estimated,
-        &record.rows,
+        &rows,
     );
     let summary = data.summary(RunFacts {
         scenario: name,

@@ -13,11 +13,15 @@ use crate::PipelineStage;
 use crate::estimate::JointEstimate;
 use crate::estimate::target::TargetObservation;
 use crate::report::RecordRow;
+use crate::report::record::SettledRows;
 
 /// Every row recorded so far in this run.
 #[derive(Resource, Clone, Debug, Default)]
 pub struct RunRecord {
-    /// Rows in time order.
+    /// The older rows that nothing more will be filed with, kept compactly (see
+    /// [`RunRecord::settle`]); before `rows`.
+    pub settled: SettledRows,
+    /// The newest rows in time order, whole.
     pub rows: Vec<RecordRow>,
     /// Keep only this many of the newest rows (interactive front ends, which run without end);
     /// `None` keeps every row (headless runs, which report on all of them).
@@ -25,6 +29,23 @@ pub struct RunRecord {
 }
 
 impl RunRecord {
+    /// Moves the oldest `n` rows into [`RunRecord::settled`], once they are written out and no
+    /// estimate will come for them any more: a long headless run's memory then grows by what the
+    /// reports read, not by whole rows.
+    pub fn settle(&mut self, n: usize) {
+        for row in self.rows.drain(..n.min(self.rows.len())) {
+            self.settled.push(&row);
+        }
+    }
+
+    /// Every row in time order: the settled ones as [`SettledRows::get`] gives them back.
+    pub fn all_rows(&self) -> Vec<RecordRow> {
+        (0..self.settled.len())
+            .filter_map(|i| self.settled.get(i))
+            .chain(self.rows.iter().cloned())
+            .collect()
+    }
+
     fn row_at(&mut self, time: f64) -> Option<&mut RecordRow> {
         self.rows
             .iter_mut()

@@ -33,10 +33,7 @@ pub fn restart(world: &mut World, scenario: Scenario) {
     world.insert_resource(SimClock::new(clock.dt, scenario.steps_per_capture()));
     world.insert_resource(ActiveScenario::new(scenario, &robot));
     let limit = world.get_resource::<RunRecord>().and_then(|r| r.limit);
-    world.insert_resource(RunRecord {
-        rows: Vec::new(),
-        limit,
-    });
+    world.insert_resource(RunRecord { limit, ..default() });
     world.remove_resource::<JointOverride>();
     world.remove_resource::<TargetOverride>();
     world.remove_resource::<Control>();

@@ -55,8 +55,8 @@ pub fn window_app(
         ))
         // A window runs without end: keep the last minute of rows (at 30 frame pairs per second).
         .insert_resource(RunRecord {
-            rows: Vec::new(),
             limit: Some(1800),
+            ..default()
         });
     #[cfg(not(target_arch = "wasm32"))]
     app.insert_resource(options)
