@@ -17,6 +17,7 @@ use bevy::winit::WinitPlugin;
 
 use crate::app::{ArmsightPlugin, Stages};
 use crate::report::csv::TimeseriesWriter;
+use crate::report::record::SettledRows;
 use crate::report::{ReportError, RunData, RunFacts, Summary, Timing};
 use crate::robot::{DescriptionError, RobotDescription};
 use crate::scenario::{MAX_DURATION_S, Scenario, ScenarioError};
@@ -409,6 +410,58 @@ pub fn run_steps(app: &mut App, steps: u64, mut after_step: impl FnMut(&mut App,
     }
 }
 
+/// Settled rows kept in memory before they move to the spill file (see [`Spill`]).
+const SPILL_BYTES: usize = 1 << 20;
+
+/// Where a run's settled rows go, a chunk at a time, so that a long run's memory stays flat:
+/// `.record.spill` in the output folder, read back for the reports and removed.
+struct Spill {
+    path: PathBuf,
+    file: Option<std::io::BufWriter<std::fs::File>>,
+}
+
+impl Spill {
+    fn new(out: &Path) -> Self {
+        Self {
+            path: out.join(".record.spill"),
+            file: None,
+        }
+    }
+
+    fn error(&self, source: std::io::Error) -> ReportError {
+        ReportError::Io {
+            file: self.path.clone(),
+            source,
+        }
+    }
+
+    /// Appends a chunk of rows.
+    fn write(&mut self, rows: &SettledRows) -> Result<(), ReportError> {
+        if self.file.is_none() {
+            let file = std::fs::File::create(&self.path).map_err(|e| self.error(e))?;
+            self.file = Some(std::io::BufWriter::new(file));
+        }
+        let written = rows.write_to(self.file.as_mut().expect("just made"));
+        written.map_err(|e| self.error(e))
+    }
+
+    /// Every row written, in order; removes the file.
+    fn read_back(mut self) -> Result<SettledRows, ReportError> {
+        let mut rows = SettledRows::default();
+        let Some(file) = self.file.take() else {
+            return Ok(rows);
+        };
+        file.into_inner().map_err(|e| self.error(e.into_error()))?;
+        let file = std::fs::File::open(&self.path).map_err(|e| self.error(e))?;
+        let mut input = std::io::BufReader::new(file);
+        while let Some(chunk) = SettledRows::read_from(&mut input).map_err(|e| self.error(e))? {
+            rows.append(chunk);
+        }
+        std::fs::remove_file(&self.path).map_err(|e| self.error(e))?;
+        Ok(rows)
+    }
+}
+
 /// Runs a scenario headless and writes `timeseries.csv` and `summary.json` into `options.out`.
 pub fn run(options: &RunOptions) -> Result<Summary, RunError> {
     let robot = load_robot(options.robot.as_deref())?;
@@ -493,6 +546,7 @@ pub fn run(options: &RunOptions) -> Result<Summary, RunError> {
         target_cameras,
     )?;
     let mut flushed_at = 0.0;
+    let mut spill = Spill::new(&options.out);
     let mut interrupted = false;
     loop {
         let clock = *app.world().resource::<SimClock>();
@@ -529,7 +583,11 @@ pub fn run(options: &RunOptions) -> Result<Summary, RunError> {
             timeseries.row(row)?;
             streamed += 1;
         }
-        app.world_mut().resource_mut::<RunRecord>().settle(streamed);
+        let mut record = app.world_mut().resource_mut::<RunRecord>();
+        record.settle(streamed);
+        if record.settled.bytes() >= SPILL_BYTES {
+            spill.write(&std::mem::take(&mut record.settled))?;
+        }
         if clock.time() >= flushed_at + 1.0 {
             timeseries.flush()?;
             flushed_at = clock.time();
@@ -552,7 +610,10 @@ pub fn run(options: &RunOptions) -> Result<Summary, RunError> {
     let active = app.world().resource::<ActiveScenario>();
     let estimated = estimator_config(app.world().resource::<RobotModel>(), active).estimated;
     let frozen = active.scenario.joints.frozen(&robot);
-    let rows = app.world().resource::<RunRecord>().all_rows();
+    let rows = app
+        .world()
+        .resource::<RunRecord>()
+        .all_rows(spill.read_back()?);
     let data = RunData::new(
         &robot,
         &active.schedule,

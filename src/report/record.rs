@@ -27,19 +27,20 @@ pub struct RecordRow {
     pub control: Option<ControlStep>,
 }
 
-/// Rows that nothing more will be filed with, kept as the figures the reports read, packed flat:
-/// a long run's record grows by about 0.4 KB per row instead of 1.6 KB. What only the time
-/// series reads (centroids, blob areas, the target's measurement and sightings, the controller's
-/// reference) is dropped: such rows go to `timeseries.csv` before they settle.
-#[derive(Clone, Debug, Default, PartialEq)]
+/// Rows that nothing more will be filed with, kept as the figures the reports read, packed flat
+/// (about 0.4 KB a row instead of 1.6 KB) and in chunks that a long run can move to a file (see
+/// [`SettledRows::write_to`]). What only the time series reads (centroids, blob areas, the
+/// target's measurement and sightings, the controller's reference) is dropped: rows go to
+/// `timeseries.csv` before they settle.
+#[derive(Clone, Debug, Default)]
 pub struct SettledRows {
     /// Every row's numbers, one after another; `None` is stored as NaN (every value kept is
     /// finite).
     numbers: Vec<f64>,
     /// Every row's flags, shape and marker visibilities, one after another.
     codes: Vec<u8>,
-    /// Per row, where its numbers and codes start.
-    starts: Vec<(usize, usize)>,
+    /// Rows kept.
+    rows: usize,
 }
 
 /// Which parts a settled row has.
@@ -51,17 +52,68 @@ const HAS_CONTROL: u8 = 8;
 impl SettledRows {
     /// Rows kept.
     pub fn len(&self) -> usize {
-        self.starts.len()
+        self.rows
     }
 
     /// Whether no row is kept.
     pub fn is_empty(&self) -> bool {
-        self.starts.is_empty()
+        self.rows == 0
+    }
+
+    /// Bytes the rows take.
+    pub fn bytes(&self) -> usize {
+        8 * self.numbers.len() + self.codes.len()
+    }
+
+    /// Appends `later`'s rows.
+    pub fn append(&mut self, later: SettledRows) {
+        self.numbers.extend(later.numbers);
+        self.codes.extend(later.codes);
+        self.rows += later.rows;
+    }
+
+    /// Writes the rows as one chunk that [`SettledRows::read_from`] reads back exactly.
+    pub fn write_to(&self, out: &mut impl std::io::Write) -> std::io::Result<()> {
+        for n in [self.rows, self.numbers.len(), self.codes.len()] {
+            out.write_all(&(n as u64).to_le_bytes())?;
+        }
+        for v in &self.numbers {
+            out.write_all(&v.to_le_bytes())?;
+        }
+        out.write_all(&self.codes)
+    }
+
+    /// Reads the next chunk of [`SettledRows::write_to`]; `None` at the end of `input`.
+    pub fn read_from(input: &mut impl std::io::Read) -> std::io::Result<Option<Self>> {
+        let mut word = [0u8; 8];
+        match input.read_exact(&mut word) {
+            Err(e) if e.kind() == std::io::ErrorKind::UnexpectedEof => return Ok(None),
+            other => other?,
+        }
+        let rows = u64::from_le_bytes(word) as usize;
+        let mut next = || -> std::io::Result<usize> {
+            input.read_exact(&mut word)?;
+            Ok(u64::from_le_bytes(word) as usize)
+        };
+        let (numbers, codes) = (next()?, next()?);
+        let mut bytes = vec![0u8; 8 * numbers];
+        input.read_exact(&mut bytes)?;
+        let numbers = bytes
+            .chunks_exact(8)
+            .map(|b| f64::from_le_bytes(b.try_into().expect("eight bytes")))
+            .collect();
+        let mut code_bytes = vec![0u8; codes];
+        input.read_exact(&mut code_bytes)?;
+        Ok(Some(Self {
+            numbers,
+            codes: code_bytes,
+            rows,
+        }))
     }
 
     /// Keeps what the reports read of `row`.
     pub fn push(&mut self, row: &RecordRow) {
-        self.starts.push((self.numbers.len(), self.codes.len()));
+        self.rows += 1;
         let point = |p: Option<&Point3<f64>>| p.map_or([f64::NAN; 3], |p| p.coords.into());
         let n = &mut self.numbers;
         n.push(row.time);
@@ -107,10 +159,18 @@ impl SettledRows {
         }
     }
 
-    /// Row `i` as the reports read it: detections carry their visibility only (no centroid, no
-    /// area), the target seen its position only, the control step no reference.
-    pub fn get(&self, i: usize) -> Option<RecordRow> {
-        let &(mut at, mut code) = self.starts.get(i)?;
+    /// The rows as the reports read them, in order: detections carry their visibility only (no
+    /// centroid, no area), the target seen its position only, the control step no reference.
+    pub fn rows(&self) -> Vec<RecordRow> {
+        let (mut at, mut code) = (0, 0);
+        (0..self.rows)
+            .map(|_| self.decode(&mut at, &mut code))
+            .collect()
+    }
+
+    /// The row whose numbers start at `next_number` and codes at `next_code`; moves both past it.
+    fn decode(&self, next_number: &mut usize, next_code: &mut usize) -> RecordRow {
+        let (mut at, mut code) = (*next_number, *next_code);
         let mut take = |k: usize| {
             let s = &self.numbers[at..at + k];
             at += k;
@@ -174,7 +234,8 @@ impl SettledRows {
             target: point(take(3)),
             reference: Vec::new(),
         });
-        Some(RecordRow {
+        (*next_number, *next_code) = (at, code);
+        RecordRow {
             time,
             commanded,
             truth,
@@ -183,7 +244,7 @@ impl SettledRows {
             estimate,
             target_seen,
             control,
-        })
+        }
     }
 }
 
@@ -267,7 +328,20 @@ mod tests {
         for row in &rows {
             settled.push(row);
         }
-        let back: Vec<RecordRow> = (0..settled.len()).filter_map(|i| settled.get(i)).collect();
+        let back = settled.rows();
+        // In two chunks through a file, joined: the same rows.
+        let (first, second) = rows.split_at(40);
+        let mut file = Vec::new();
+        for part in [first, second] {
+            let mut chunk = SettledRows::default();
+            part.iter().for_each(|r| chunk.push(r));
+            chunk.write_to(&mut file).expect("to memory");
+        }
+        let (mut input, mut joined) = (&file[..], SettledRows::default());
+        while let Some(chunk) = SettledRows::read_from(&mut input).expect("whole chunks") {
+            joined.append(chunk);
+        }
+        assert_eq!(joined.rows(), back);
         assert_eq!(back.len(), rows.len());
         for (a, b) in rows.iter().zip(&back) {
             assert_eq!(

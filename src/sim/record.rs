@@ -38,12 +38,13 @@ impl RunRecord {
         }
     }
 
-    /// Every row in time order: the settled ones as [`SettledRows::get`] gives them back.
-    pub fn all_rows(&self) -> Vec<RecordRow> {
-        (0..self.settled.len())
-            .filter_map(|i| self.settled.get(i))
-            .chain(self.rows.iter().cloned())
-            .collect()
+    /// Every row in time order, the settled ones after `earlier` (those moved out of
+    /// [`RunRecord::settled`] before), as [`SettledRows::rows`] gives them back.
+    pub fn all_rows(&self, mut earlier: SettledRows) -> Vec<RecordRow> {
+        earlier.append(self.settled.clone());
+        let mut rows = earlier.rows();
+        rows.extend(self.rows.iter().cloned());
+        rows
     }
 
     fn row_at(&mut self, time: f64) -> Option<&mut RecordRow> {
