@@ -638,3 +638,39 @@ pub fn run(options: &RunOptions) -> Result<Summary, RunError> {
     data.write_reports(&options.out, &summary)?;
     Ok(summary)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::report::RecordRow;
+
+    #[test]
+    fn spilled_rows_come_back_in_order_and_the_file_goes() {
+        let out = std::env::temp_dir().join(format!("armsight-spill-{}", std::process::id()));
+        std::fs::create_dir_all(&out).unwrap();
+        let row = |time: f64| RecordRow {
+            time,
+            commanded: vec![time; 4],
+            truth: vec![-time; 4],
+            end_effector: [time, 1.0, 2.0],
+            target: (time > 1.0).then_some([3.0, time, 4.0]),
+            estimate: None,
+            target_seen: None,
+            control: None,
+        };
+        let mut spill = Spill::new(&out);
+        for chunk in [[0.0, 1.0], [2.0, 3.0]] {
+            let mut rows = SettledRows::default();
+            chunk.iter().for_each(|&t| rows.push(&row(t)));
+            spill.write(&rows).unwrap();
+        }
+        let path = out.join(".record.spill");
+        assert!(path.is_file());
+        let back = spill.read_back().unwrap().rows();
+        assert_eq!(back, [0.0, 1.0, 2.0, 3.0].map(row));
+        assert!(!path.exists(), "the spill file is removed once read");
+        // Nothing spilled: nothing to read, no file made.
+        assert!(Spill::new(&out).read_back().unwrap().is_empty());
+        let _ = std::fs::remove_dir_all(&out);
+    }
+}
