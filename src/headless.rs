@@ -462,6 +462,15 @@ impl Spill {
     }
 }
 
+impl Drop for Spill {
+    /// A run that ends in an error before its reports leaves no spill file behind.
+    fn drop(&mut self) {
+        if self.file.take().is_some() {
+            let _ = std::fs::remove_file(&self.path);
+        }
+    }
+}
+
 /// Runs a scenario headless and writes `timeseries.csv` and `summary.json` into `options.out`.
 pub fn run(options: &RunOptions) -> Result<Summary, RunError> {
     let robot = load_robot(options.robot.as_deref())?;
@@ -666,6 +675,14 @@ mod tests {
         }
         let path = out.join(".record.spill");
         assert!(path.is_file());
+        // Dropped unread (a run that failed): the file goes too.
+        let mut dropped = Spill::new(&out.join("dropped"));
+        std::fs::create_dir_all(out.join("dropped")).unwrap();
+        dropped.write(&SettledRows::default()).unwrap();
+        let dropped_path = out.join("dropped/.record.spill");
+        assert!(dropped_path.is_file());
+        drop(dropped);
+        assert!(!dropped_path.exists(), "a spill dropped unread is removed");
         let back = spill.read_back().unwrap().rows();
         assert_eq!(back, [0.0, 1.0, 2.0, 3.0].map(row));
         assert!(!path.exists(), "the spill file is removed once read");
