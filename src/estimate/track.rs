@@ -103,10 +103,6 @@ const WHOLE_RATIO: f64 = 0.1;
 /// target goes on at the velocity it then has (an acceleration fitted over 1.5 s, carried much
 /// further, runs away), up to [`MAX_EXTRAPOLATION_S`].
 const ACCELERATION_HORIZON_S: f64 = 2.0;
-/// In the local fit a sighting's weight falls by a factor e every this long before the newest
-/// (s): older ones still fix what the newer measure poorly (depth, with one camera), but a turn
-/// that the newer show wins over the motion before it.
-const LOCAL_FADE_S: f64 = 0.75;
 /// The target is not extrapolated further than this past its last observation (s).
 const MAX_EXTRAPOLATION_S: f64 = 4.0;
 
@@ -428,7 +424,7 @@ impl TargetTrack {
         for (ti, m) in &self.seen {
             let s = ti - t_last;
             let basis = [1.0, s, 0.5 * s * s];
-            let w = &(m.information * (s / LOCAL_FADE_S).exp());
+            let w = &m.information;
             let wz = w * m.centre.coords;
             for r in 0..k {
                 for c in 0..k {
