@@ -118,7 +118,7 @@ pub fn steps_for(
     steps
 }
 
-/// Paces sim time: decides the next update's physics steps (runs last in each update).
+/// Paces sim time: decides this update's physics steps (first in each update).
 pub fn pace_sim(
     (mut pace, mut stats, wall): (ResMut<Pace>, ResMut<PaceStats>, Res<WallDelta>),
     clock: Res<SimClock>,
@@ -170,9 +170,11 @@ impl Plugin for PacePlugin {
             .init_resource::<PaceStats>()
             .init_resource::<WallDelta>()
             .insert_resource(TimeUpdateStrategy::FixedTimesteps(0))
-            .add_systems(Last, pace_sim);
+            // Before the clock advances, so that the frame pairs the last update's render world
+            // read back count in this update's steps.
+            .add_systems(First, pace_sim.before(bevy::time::TimeSystems));
         if self.wall_clock {
-            app.add_systems(First, measure_wall);
+            app.add_systems(First, measure_wall.before(pace_sim));
         }
     }
 }
