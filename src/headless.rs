@@ -451,14 +451,18 @@ impl Spill {
         let Some(file) = self.file.take() else {
             return Ok(rows);
         };
-        file.into_inner().map_err(|e| self.error(e.into_error()))?;
-        let file = std::fs::File::open(&self.path).map_err(|e| self.error(e))?;
-        let mut input = std::io::BufReader::new(file);
-        while let Some(chunk) = SettledRows::read_from(&mut input).map_err(|e| self.error(e))? {
-            rows.append(chunk);
-        }
-        std::fs::remove_file(&self.path).map_err(|e| self.error(e))?;
-        Ok(rows)
+        // The file goes whether or not it reads back whole.
+        let read = (|| {
+            file.into_inner().map_err(|e| self.error(e.into_error()))?;
+            let file = std::fs::File::open(&self.path).map_err(|e| self.error(e))?;
+            let mut input = std::io::BufReader::new(file);
+            while let Some(chunk) = SettledRows::read_from(&mut input).map_err(|e| self.error(e))? {
+                rows.append(chunk);
+            }
+            Ok(())
+        })();
+        let removed = std::fs::remove_file(&self.path).map_err(|e| self.error(e));
+        read.and(removed).map(|()| rows)
     }
 }
 

@@ -79,7 +79,7 @@ pub fn measure_wall(mut delta: ResMut<WallDelta>, mut last: Local<Option<Instant
     *last = Some(now);
 }
 
-/// The steps of the next update: how many physics steps to run, given the pacing, the sim
+/// The steps of this update: how many physics steps to run, given the pacing, the sim
 /// seconds the wall clock owes (`budget_s`), the clock, and which frame pairs have come back.
 /// Pure, for the tests: the system [`pace_sim`] feeds it.
 pub fn steps_for(
