@@ -89,3 +89,18 @@ impl Plugin for ArmsightPlugin {
         }
     }
 }
+
+/// The renderer every native front end asks for: a device with what WebGL2 offers (no compute
+/// shaders, no storage buffers) at any window or image size up to 8192 px. Bevy then builds the
+/// meshes' uniforms and clusters the lights on the CPU, the path the page takes; on a software
+/// renderer its compute passes cost more than the scene (see `docs/performance.md`). The page
+/// keeps Bevy's own WebGL2 settings.
+#[cfg(not(target_arch = "wasm32"))]
+pub fn render_settings() -> bevy::render::settings::WgpuSettings {
+    use bevy::render::settings::{WgpuLimits, WgpuSettings, WgpuSettingsPriority};
+    WgpuSettings {
+        priority: WgpuSettingsPriority::WebGL2,
+        limits: WgpuLimits::downlevel_webgl2_defaults().using_resolution(WgpuLimits::default()),
+        ..default()
+    }
+}

@@ -185,6 +185,7 @@ pub fn headless_app(
         .set(RenderPlugin {
             // Every pipeline is ready for the first frame: no blank first frames.
             synchronous_pipeline_compilation: true,
+            render_creation: crate::app::render_settings().into(),
             ..default()
         })
         .set(bevy::log::LogPlugin {

@@ -46,7 +46,12 @@ pub fn window_app(
     // Without pipelined rendering: on two cores the main world and the render world only contend,
     // and the camera frames come back an update sooner.
     #[cfg(not(target_arch = "wasm32"))]
-    let plugins = plugins.disable::<bevy::render::pipelined_rendering::PipelinedRenderingPlugin>();
+    let plugins = plugins
+        .disable::<bevy::render::pipelined_rendering::PipelinedRenderingPlugin>()
+        .set(bevy::render::RenderPlugin {
+            render_creation: crate::app::render_settings().into(),
+            ..default()
+        });
     app.add_plugins(plugins)
         .add_plugins((
             ArmsightPlugin::new(robot, scenario),
