@@ -91,6 +91,9 @@ pub struct CaptureQueue {
     pub dropped: u64,
     /// Wall-clock timings of the frames read back so far.
     pub timings: CaptureTimings,
+    /// While set, the cameras render every update and nothing is read back (the headless runner
+    /// warms them up this way before the first capture).
+    pub warming_up: bool,
 }
 
 /// Where capture time goes, summed over the frames read back (wall clock).
@@ -230,9 +233,10 @@ pub fn request_capture(
 ) {
     let index = clock.capture_index();
     let due = index > queue.last_capture_index.unwrap_or(0);
+    let active = due || queue.warming_up;
     for (_, _, mut camera) in &mut cameras {
-        if camera.is_active != due {
-            camera.is_active = due;
+        if camera.is_active != active {
+            camera.is_active = active;
         }
     }
     if !due {
