@@ -321,39 +321,26 @@ fn wait_for_due_frames(app: &mut App) {
     app.insert_resource(TimeUpdateStrategy::ManualDuration(step));
 }
 
-/// Before the first capture: renders through the capture cameras without advancing sim time or
-/// reading anything back, until no render pipeline has waited for two updates in a row. Bevy loads
-/// its shaders in the background, and on a busy machine a later app in a process drew its first
-/// frame pair before they were in: a blank pair, which changed the whole run.
+/// Before the first capture: renders without advancing sim time while the cameras warm up (see
+/// [`CaptureQueue::warming_up`]).
 fn warm_up_cameras(app: &mut App) {
     let clock = *app.world().resource::<SimClock>();
-    let first_capture_next = app
-        .world()
-        .get_resource::<CaptureQueue>()
-        .is_some_and(|q| q.frames_requested() == 0 && !q.warming_up);
-    if !first_capture_next || !clock.next_is_capture_step() {
+    let warming = |app: &App| {
+        app.world()
+            .get_resource::<CaptureQueue>()
+            .is_some_and(|q| q.warming_up)
+    };
+    if !clock.next_is_capture_step() || !warming(app) {
         return;
     }
-    let idle = |app: &App| {
-        app.get_sub_app(RenderApp).is_some_and(|render| {
-            render
-                .world()
-                .get_resource::<PipelineCache>()
-                .is_some_and(|cache| cache.waiting_pipelines().next().is_none())
-        })
-    };
     let step = Duration::from_secs_f64(clock.dt);
     app.insert_resource(TimeUpdateStrategy::ManualDuration(Duration::ZERO));
-    app.world_mut().resource_mut::<CaptureQueue>().warming_up = true;
-    let mut idle_in_a_row = 0;
     for _ in 0..MAX_WAIT_UPDATES {
         app.update();
-        idle_in_a_row = if idle(app) { idle_in_a_row + 1 } else { 0 };
-        if idle_in_a_row == 2 {
+        if !warming(app) {
             break;
         }
     }
-    app.world_mut().resource_mut::<CaptureQueue>().warming_up = false;
     app.insert_resource(TimeUpdateStrategy::ManualDuration(step));
 }
 

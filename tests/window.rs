@@ -199,6 +199,18 @@ fn the_window_shows_its_panels_and_the_markers_and_says_how_fast_it_ran() {
         .and_then(|n| n.parse().ok())
         .unwrap_or_else(|| panic!("{line}"));
     assert!(pairs >= 30, "{line}");
+    // The first frame pair shows the scene, as a headless run's does (no pair is drawn before
+    // the render pipelines are ready).
+    let first = stdout
+        .lines()
+        .find_map(|l| l.strip_prefix("window: the first frame pair (t = 0.033 s) gave the fit "))
+        .unwrap_or_else(|| panic!("no first pair at the first capture instant in: {stdout}"));
+    let markers: usize = first
+        .split(' ')
+        .next()
+        .and_then(|n| n.parse().ok())
+        .unwrap();
+    assert!(markers >= 4, "{first}");
     // The panels (egui's dark frames) along the top and the left, and every marker's colour and
     // the target's orange somewhere (the 3D view and the camera panes).
     let (w, h) = image.dimensions();

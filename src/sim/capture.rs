@@ -15,8 +15,9 @@ use bevy::camera::RenderTarget;
 use bevy::platform::time::Instant;
 use bevy::prelude::*;
 use bevy::render::gpu_readback::{ReadbackComplete, ReadbackOnce};
-use bevy::render::render_resource::{TextureFormat, TextureUsages};
+use bevy::render::render_resource::{PipelineCache, TextureFormat, TextureUsages};
 use bevy::render::view::{DebandDither, Msaa, Tonemapping};
+use bevy::render::{ExtractSchedule, MainWorld, RenderApp};
 
 use super::clock::SimClock;
 use super::frame::{robot_to_bevy_point, robot_to_bevy_vector};
@@ -91,9 +92,13 @@ pub struct CaptureQueue {
     pub dropped: u64,
     /// Wall-clock timings of the frames read back so far.
     pub timings: CaptureTimings,
-    /// While set, the cameras render every update and nothing is read back (the headless runner
-    /// warms them up this way before the first capture).
+    /// Before the first capture, until [`CaptureQueue::cameras_ready`]: the cameras render every
+    /// update and nothing is read back; the front ends hold sim time short of the first capture
+    /// instant meanwhile. Bevy loads its shaders in the background, and a frame drawn before
+    /// they are in comes back blank (seen in the window at every start, and headless under load).
     pub warming_up: bool,
+    /// Updates in a row in which no render pipeline waited, as the render world last saw it.
+    pipelines_idle: u32,
 }
 
 /// Where capture time goes, summed over the frames read back (wall clock).
@@ -127,6 +132,12 @@ impl CaptureQueue {
         self.arrived.clear();
         self.last_capture_index = None;
         self.next_frame = 0;
+    }
+
+    /// Whether every render pipeline asked for was ready through two updates in a row, so that
+    /// a frame drawn now shows the whole scene.
+    pub fn cameras_ready(&self) -> bool {
+        self.pipelines_idle >= 2
     }
 
     /// Whether a frame pair due at the Capture stage of physics step `step` (see
@@ -170,6 +181,19 @@ impl Plugin for CapturePlugin {
                 FixedUpdate,
                 take_arrived_frames.in_set(PipelineStage::Capture),
             );
+        if let Some(render) = app.get_sub_app_mut(RenderApp) {
+            render.add_systems(ExtractSchedule, report_pipelines);
+        }
+    }
+}
+
+/// Tells the main world whether a render pipeline waits (for a shader still loading, say).
+fn report_pipelines(cache: Res<PipelineCache>, mut main: ResMut<MainWorld>) {
+    if let Some(mut queue) = main.get_resource_mut::<CaptureQueue>() {
+        queue.pipelines_idle = match cache.waiting_pipelines().next() {
+            None => queue.pipelines_idle.saturating_add(1),
+            Some(_) => 0,
+        };
     }
 }
 
@@ -233,6 +257,7 @@ pub fn request_capture(
 ) {
     let index = clock.capture_index();
     let due = index > queue.last_capture_index.unwrap_or(0);
+    queue.warming_up = queue.next_frame == 0 && !queue.cameras_ready();
     let active = due || queue.warming_up;
     for (_, _, mut camera) in &mut cameras {
         if camera.is_active != active {

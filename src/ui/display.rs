@@ -205,11 +205,12 @@ pub fn stop_panels_clock(mut times: ResMut<WindowTimes>) {
 }
 
 /// With `--exit-after`: at that wall time, the screenshot (if asked), then the line
-/// `window: N frame pairs in W s (R per second)` and the exit.
+/// `window: N frame pairs in W s (R per second)`, what the first pair showed, and the exit.
 fn exit_when_asked(
     options: Res<WindowOptions>,
     latest: Res<LatestEstimate>,
     mut state: Local<(Option<std::time::Instant>, Option<u64>, u32)>,
+    mut first_pair: Local<Option<(f64, usize)>>,
     mut exit: MessageWriter<AppExit>,
     (mut times, mut stages): (Option<ResMut<WindowTimes>>, Option<ResMut<StageTimes>>),
     mut display: Option<ResMut<DisplayPace>>,
@@ -223,6 +224,7 @@ fn exit_when_asked(
     if state.1.is_none() && latest.processed > 0 {
         state.0 = Some(std::time::Instant::now());
         state.1 = Some(latest.processed);
+        *first_pair = latest.estimate.as_ref().map(|(t, e)| (*t, e.used));
         if let Some(times) = times.as_mut() {
             **times = WindowTimes::default();
         }
@@ -252,6 +254,11 @@ fn exit_when_asked(
                 "window: {pairs} frame pairs in {wall:.1} s ({:.1} per second)",
                 pairs as f64 / wall.max(1e-9)
             );
+            if let Some((t, used)) = *first_pair {
+                println!(
+                    "window: the first frame pair (t = {t:.3} s) gave the fit {used} marker observations"
+                );
+            }
             if let Some(times) = times {
                 let pipeline = stages.map_or(0.0, |s| s.total());
                 println!("window: {}", times.describe(wall, pipeline));

@@ -107,6 +107,10 @@ pub fn steps_for(
             false => owed.min(to_capture),
         }
     };
+    // Not to the first capture instant while the cameras warm up (the headless runner's rule).
+    if queue.is_some_and(|q| q.warming_up) {
+        steps = steps.min(to_capture - 1);
+    }
     // Never past a step whose frame pair has not come back (the headless runner's rule).
     if !pace.real_time
         && let Some(queue) = queue
