@@ -91,10 +91,10 @@ impl Plugin for ArmsightPlugin {
 }
 
 /// The renderer every native front end asks for: a device with what WebGL2 offers (no compute
-/// shaders, no storage buffers) at any window or image size up to 8192 px. Bevy then builds the
-/// meshes' uniforms and clusters the lights on the CPU, the path the page takes; on a software
-/// renderer its compute passes cost more than the scene (see `docs/performance.md`). The page
-/// keeps Bevy's own WebGL2 settings.
+/// shaders, no storage buffers) at window and image sizes up to 8192 px, whatever
+/// `WGPU_SETTINGS_PRIO` says. Bevy then builds the meshes' uniforms and clusters the lights on the
+/// CPU, the path the page takes; on a software renderer its compute passes cost more than the
+/// scene (see `docs/performance.md`). The page keeps Bevy's own WebGL2 settings.
 #[cfg(not(target_arch = "wasm32"))]
 pub fn render_settings() -> bevy::render::settings::WgpuSettings {
     use bevy::render::settings::{WgpuLimits, WgpuSettings, WgpuSettingsPriority};
@@ -104,3 +104,9 @@ pub fn render_settings() -> bevy::render::settings::WgpuSettings {
         ..default()
     }
 }
+
+/// Log filter for the warnings of Bevy plugins that such a device leaves out and armsight does
+/// not use (order-independent transparency, SSAO, atmosphere).
+#[cfg(not(target_arch = "wasm32"))]
+pub const UNUSED_PLUGIN_LOG: &str =
+    "bevy_core_pipeline::oit=error,bevy_pbr::ssao=error,bevy_pbr::atmosphere=error";

@@ -162,7 +162,8 @@ static LOG_SET: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::n
 pub const QUIET_LOG: &str = "warn,bevy_render::renderer=error,bevy_time=error";
 
 /// A windowless app that runs `stages` of `scenario` with a renderer, one fixed step per
-/// `update()`, in sim time; `verbose` shows Bevy's info lines too (else [`QUIET_LOG`]).
+/// `update()`, in sim time; `verbose` shows Bevy's info lines too (else [`QUIET_LOG`], less the
+/// warnings of [`crate::app::UNUSED_PLUGIN_LOG`]).
 pub fn headless_app(
     robot: RobotDescription,
     scenario: Scenario,
@@ -174,7 +175,7 @@ pub fn headless_app(
     let log_set = LOG_SET.swap(true, std::sync::atomic::Ordering::SeqCst);
     let filter = match verbose {
         true => format!("{},bevy_time=error", bevy::log::DEFAULT_FILTER),
-        false => QUIET_LOG.to_string(),
+        false => format!("{QUIET_LOG},{}", crate::app::UNUSED_PLUGIN_LOG),
     };
     let mut plugins = DefaultPlugins
         .set(WindowPlugin {

@@ -204,7 +204,9 @@ fn the_window_shows_its_panels_and_the_markers_and_says_how_fast_it_ran() {
     let first = stdout
         .lines()
         .find_map(|l| l.strip_prefix("window: the first frame pair (t = 0.033 s) gave the fit "))
-        .unwrap_or_else(|| panic!("no first pair at the first capture instant in: {stdout}"));
+        .unwrap_or_else(|| {
+            panic!("the first pair gave no estimate or came after t = 0.033 s: {stdout}")
+        });
     let markers: usize = first
         .split(' ')
         .next()

@@ -97,9 +97,15 @@ pub struct CaptureQueue {
     /// instant meanwhile. Bevy loads its shaders in the background, and a frame drawn before
     /// they are in comes back blank (seen in the window at every start, and headless under load).
     pub warming_up: bool,
-    /// Updates in a row in which no render pipeline waited, as the render world last saw it.
+    /// Updates in a row in which render pipelines were asked for and none waited, as the render
+    /// world last saw it.
     pipelines_idle: u32,
+    /// Updates spent warming up so far (at most [`MAX_WARM_UP_UPDATES`]).
+    warm_up_updates: u32,
 }
+
+/// Updates the cameras warm up at most; then they capture anyway, with a warning.
+pub const MAX_WARM_UP_UPDATES: u32 = 1000;
 
 /// Where capture time goes, summed over the frames read back (wall clock).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -167,11 +173,14 @@ pub struct CapturePlugin {
 
 impl Plugin for CapturePlugin {
     fn build(&self, app: &mut App) {
+        // Without a render world nothing reports on pipelines, and nothing waits for them.
+        let renders = app.get_sub_app(RenderApp).is_some();
         app.insert_resource(CameraRig::new(self.specs.clone()))
             .insert_resource(CaptureQueue {
                 pending: vec![VecDeque::new(); self.specs.len()],
                 stale: vec![0; self.specs.len()],
                 unpaired: vec![VecDeque::new(); self.specs.len()],
+                warming_up: renders,
                 ..default()
             })
             .init_resource::<CurrentFrames>()
@@ -187,12 +196,14 @@ impl Plugin for CapturePlugin {
     }
 }
 
-/// Tells the main world whether a render pipeline waits (for a shader still loading, say).
+/// Tells the main world whether a render pipeline waits (for a shader still loading, say); an
+/// update before any pipeline was asked for does not count as idle.
 fn report_pipelines(cache: Res<PipelineCache>, mut main: ResMut<MainWorld>) {
     if let Some(mut queue) = main.get_resource_mut::<CaptureQueue>() {
+        let asked = cache.pipelines().next().is_some();
         queue.pipelines_idle = match cache.waiting_pipelines().next() {
-            None => queue.pipelines_idle.saturating_add(1),
-            Some(_) => 0,
+            None if asked => queue.pipelines_idle.saturating_add(1),
+            _ => 0,
         };
     }
 }
@@ -257,6 +268,15 @@ pub fn request_capture(
 ) {
     let index = clock.capture_index();
     let due = index > queue.last_capture_index.unwrap_or(0);
+    if queue.warming_up {
+        queue.warm_up_updates += 1;
+        if queue.warm_up_updates > MAX_WARM_UP_UPDATES {
+            warn!(
+                "render pipelines still wait after {MAX_WARM_UP_UPDATES} updates: capturing anyway"
+            );
+            queue.pipelines_idle = u32::MAX;
+        }
+    }
     queue.warming_up = queue.next_frame == 0 && !queue.cameras_ready();
     let active = due || queue.warming_up;
     for (_, _, mut camera) in &mut cameras {

@@ -51,6 +51,14 @@ pub fn window_app(
         .set(bevy::render::RenderPlugin {
             render_creation: crate::app::render_settings().into(),
             ..default()
+        })
+        .set(bevy::log::LogPlugin {
+            filter: format!(
+                "{},{}",
+                bevy::log::DEFAULT_FILTER,
+                crate::app::UNUSED_PLUGIN_LOG
+            ),
+            ..default()
         });
     app.add_plugins(plugins)
         .add_plugins((

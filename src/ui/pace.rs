@@ -107,9 +107,14 @@ pub fn steps_for(
             false => owed.min(to_capture),
         }
     };
-    // Not to the first capture instant while the cameras warm up (the headless runner's rule).
+    // Not to the first capture instant while the cameras warm up (the headless runner's rule);
+    // paused, a step waits for them whole.
     if queue.is_some_and(|q| q.warming_up) {
-        steps = steps.min(to_capture - 1);
+        steps = if pace.paused {
+            0
+        } else {
+            steps.min(to_capture - 1)
+        };
     }
     // Never past a step whose frame pair has not come back (the headless runner's rule).
     if !pace.real_time
@@ -152,7 +157,8 @@ pub fn pace_sim(
     if pace.paused || pace.speed.is_none() {
         stats.budget_s = 0.0;
     }
-    if steps > 0 || pace.paused {
+    let warming = queue.as_deref().is_some_and(|q| q.warming_up);
+    if (steps > 0 || pace.paused) && !warming {
         pace.step = None;
     }
     *strategy = TimeUpdateStrategy::FixedTimesteps(steps as u32);
@@ -215,5 +221,24 @@ mod tests {
             ..Pace::default()
         };
         assert_eq!(steps_for(&pace, 10.0 / 120.0, &clock(5), None), 10);
+    }
+
+    #[test]
+    fn warming_cameras_hold_time_short_of_the_first_capture_instant() {
+        let mut warming = CaptureQueue::default();
+        warming.warming_up = true;
+        let mut pace = Pace {
+            speed: None,
+            ..Pace::default()
+        };
+        // As fast as possible: up to the step before the first capture instant (4), not onto it.
+        assert_eq!(steps_for(&pace, 0.0, &clock(0), Some(&warming)), 3);
+        assert_eq!(steps_for(&pace, 0.0, &clock(3), Some(&warming)), 0);
+        assert_eq!(steps_for(&pace, 0.0, &clock(3), None), 1);
+        // Paused, a step waits for the cameras whole.
+        pace.paused = true;
+        pace.step = Some(Step::Capture);
+        assert_eq!(steps_for(&pace, 0.0, &clock(0), Some(&warming)), 0);
+        assert_eq!(steps_for(&pace, 0.0, &clock(0), None), 4);
     }
 }

@@ -63,28 +63,31 @@ pub struct PanelsPlugin;
 
 impl Plugin for PanelsPlugin {
     fn build(&self, app: &mut App) {
-        app.add_plugins(EguiPlugin::default())
-            // The panels draw through a camera of their own, over the 3D view (whose viewport
-            // leaves them room), never into the cameras vision works on.
-            .insert_resource(EguiGlobalSettings {
-                auto_create_primary_context: false,
-                ..default()
-            })
-            .add_plugins(DisplayPlugin)
-            .add_plugins(SeenPlugin)
-            .add_systems(PostStartup, init_panels)
-            .add_systems(
-                FixedUpdate,
-                record_frames
-                    .after(PipelineStage::Estimate)
-                    .in_set(PipelineStage::Record),
-            )
-            .add_systems(First, apply_restart)
-            .add_systems(
-                EguiPrimaryContextPass,
-                (start_panels_clock, panels_ui, stop_panels_clock).chain(),
-            )
-            .add_systems(Update, keyboard);
+        // No bindless textures: the device has WebGL2's features (see `app::render_settings`).
+        app.add_plugins(EguiPlugin {
+            bindless_mode_array_size: None,
+        })
+        // The panels draw through a camera of their own, over the 3D view (whose viewport
+        // leaves them room), never into the cameras vision works on.
+        .insert_resource(EguiGlobalSettings {
+            auto_create_primary_context: false,
+            ..default()
+        })
+        .add_plugins(DisplayPlugin)
+        .add_plugins(SeenPlugin)
+        .add_systems(PostStartup, init_panels)
+        .add_systems(
+            FixedUpdate,
+            record_frames
+                .after(PipelineStage::Estimate)
+                .in_set(PipelineStage::Record),
+        )
+        .add_systems(First, apply_restart)
+        .add_systems(
+            EguiPrimaryContextPass,
+            (start_panels_clock, panels_ui, stop_panels_clock).chain(),
+        )
+        .add_systems(Update, keyboard);
     }
 }
 
