@@ -232,7 +232,6 @@ fn plain_log_lines(_: &mut App) -> Option<bevy::log::BoxedFmtLayer> {
 /// that the scene needs are done before them, so the render world misses no asset event it needs.
 pub fn step(app: &mut App) {
     let waited = Instant::now();
-    warm_up_cameras(app);
     wait_for_due_frames(app);
     let waited = waited.elapsed().as_secs_f64();
     let clock = *app.world().resource::<SimClock>();
@@ -298,54 +297,33 @@ fn timing(world: &World, wall_s: f64) -> Timing {
     }
 }
 
-/// Renders without advancing sim time until every frame pair due at the next step's Capture stage
-/// has come back (see [`SimClock::handover_step`]): on a busy machine a readback can take longer
-/// than its two capture periods, and the pipeline must not run on without it.
+/// Renders without advancing sim time while the next step may not run yet: until every frame pair
+/// due at its Capture stage has come back (see [`SimClock::handover_step`]; on a busy machine a
+/// readback can take longer than its two capture periods, and the pipeline must not run on
+/// without it), and, before the first capture instant, while the cameras warm up (see
+/// [`CaptureQueue::warming_up`]).
 fn wait_for_due_frames(app: &mut App) {
     let clock = *app.world().resource::<SimClock>();
-    let missing = |app: &App| {
-        app.world()
-            .get_resource::<CaptureQueue>()
-            .is_some_and(|q| q.missing_by(&clock, clock.step + 1))
+    let held = |app: &App| {
+        app.world().get_resource::<CaptureQueue>().is_some_and(|q| {
+            q.missing_by(&clock, clock.step + 1) || (q.warming_up && clock.next_is_capture_step())
+        })
     };
-    if !missing(app) {
+    if !held(app) {
         return;
     }
     let step = Duration::from_secs_f64(clock.dt);
     app.insert_resource(TimeUpdateStrategy::ManualDuration(Duration::ZERO));
     for _ in 0..MAX_WAIT_UPDATES {
         app.update();
-        if !missing(app) {
+        if !held(app) {
             break;
         }
     }
     app.insert_resource(TimeUpdateStrategy::ManualDuration(step));
 }
 
-/// Before the first capture: renders without advancing sim time while the cameras warm up (see
-/// [`CaptureQueue::warming_up`]).
-fn warm_up_cameras(app: &mut App) {
-    let clock = *app.world().resource::<SimClock>();
-    let warming = |app: &App| {
-        app.world()
-            .get_resource::<CaptureQueue>()
-            .is_some_and(|q| q.warming_up)
-    };
-    if !clock.next_is_capture_step() || !warming(app) {
-        return;
-    }
-    let step = Duration::from_secs_f64(clock.dt);
-    app.insert_resource(TimeUpdateStrategy::ManualDuration(Duration::ZERO));
-    for _ in 0..MAX_WAIT_UPDATES {
-        app.update();
-        if !warming(app) {
-            break;
-        }
-    }
-    app.insert_resource(TimeUpdateStrategy::ManualDuration(step));
-}
-
-/// Updates [`wait_for_due_frames`] renders at most before it gives up on a frame pair.
+/// Updates [`wait_for_due_frames`] renders at most before it gives up waiting.
 const MAX_WAIT_UPDATES: usize = 1000;
 
 /// Whether a frame pair has come back and the render world has built every pipeline it was asked

@@ -100,7 +100,7 @@ pub struct CaptureQueue {
     /// Updates in a row in which render pipelines were asked for and none waited, as the render
     /// world last saw it.
     pipelines_idle: u32,
-    /// Updates spent warming up so far (at most [`MAX_WARM_UP_UPDATES`]).
+    /// Updates before the first capture in which the pipelines were not ready.
     warm_up_updates: u32,
 }
 
@@ -268,16 +268,14 @@ pub fn request_capture(
 ) {
     let index = clock.capture_index();
     let due = index > queue.last_capture_index.unwrap_or(0);
-    if queue.warming_up {
-        queue.warm_up_updates += 1;
-        if queue.warm_up_updates > MAX_WARM_UP_UPDATES {
-            warn!(
-                "render pipelines still wait after {MAX_WARM_UP_UPDATES} updates: capturing anyway"
-            );
-            queue.pipelines_idle = u32::MAX;
-        }
+    let unready = queue.next_frame == 0 && !queue.cameras_ready();
+    if unready && queue.warm_up_updates == MAX_WARM_UP_UPDATES {
+        warn!("render pipelines still wait after {MAX_WARM_UP_UPDATES} updates: capturing anyway");
     }
-    queue.warming_up = queue.next_frame == 0 && !queue.cameras_ready();
+    queue.warming_up = unready && queue.warm_up_updates < MAX_WARM_UP_UPDATES;
+    if unready {
+        queue.warm_up_updates = queue.warm_up_updates.saturating_add(1);
+    }
     let active = due || queue.warming_up;
     for (_, _, mut camera) in &mut cameras {
         if camera.is_active != active {
