@@ -37,6 +37,9 @@ pub struct TargetTrack {
     strongest: Vector3<f64>,
     /// Where the target was last located whole, whether or not the track took that sighting.
     last_located: Option<Point3<f64>>,
+    /// Whole sightings the gate left out against a track of pieces, newest last (see
+    /// [`REACQUIRE_SIGHTINGS`]).
+    challengers: VecDeque<(f64, SphereMeasurement)>,
 }
 
 /// One coordinate moving as `offset + a cos(omega t) + b sin(omega t)`.
@@ -86,6 +89,12 @@ const PERIODIC_MAX_EXTRAPOLATION_S: f64 = 20.0;
 const GATE_M: f64 = 0.4;
 /// See [`GATE_M`] (s).
 const GATE_WINDOW_S: f64 = 1.0;
+/// Whole sightings in a row, each within [`GATE_M`] of the next and all within
+/// [`REACQUIRE_WINDOW_S`], that replace a track seen only in pieces since its last whole sighting:
+/// in ik-follow-box the orange box was taken for the sphere in at most four frames in a row.
+const REACQUIRE_SIGHTINGS: usize = 6;
+/// See [`REACQUIRE_SIGHTINGS`] (s).
+const REACQUIRE_WINDOW_S: f64 = 0.3;
 /// Sightings kept for the fit (s before the newest).
 pub const TRACK_WINDOW_S: f64 = 1.5;
 /// Sightings kept for the fit at least, however old (half a second of sightings at 30 Hz).
@@ -164,11 +173,51 @@ impl TargetTrack {
         }
         // A sighting far from where a recent track puts the target is taken for something else
         // (a distractor partly hidden can pass for the sphere in a frame or two) and left out.
-        if let (Some(&(t0, _)), Some(predicted)) = (self.seen.back(), self.predict(t))
-            && t - t0 < GATE_WINDOW_S
-            && m.measured_distance(&predicted) > GATE_M
-        {
-            return;
+        let far = self
+            .seen
+            .back()
+            .is_some_and(|(t0, _)| t - t0 < GATE_WINDOW_S)
+            && self
+                .predict(t)
+                .is_some_and(|predicted| m.measured_distance(&predicted) > GATE_M);
+        if far {
+            // Pieces of a target that the end effector hides move with the arm, and a track of
+            // them alone can run off with it: enough whole sightings in a row that agree replace
+            // such a track.
+            let whole_of_late = self
+                .seen
+                .iter()
+                .rev()
+                .find(|(_, s)| is_whole(s))
+                .is_some_and(|(t0, _)| t - t0 < GATE_WINDOW_S);
+            if whole_of_late || !is_whole(&m) {
+                return;
+            }
+            let agrees = self.challengers.back().is_some_and(|(t0, c)| {
+                t - t0 < REACQUIRE_WINDOW_S && m.measured_distance(&c.centre) <= GATE_M
+            });
+            if !agrees {
+                self.challengers.clear();
+            }
+            self.challengers.push_back((t, m));
+            while self
+                .challengers
+                .front()
+                .is_some_and(|(t0, _)| *t0 < t - REACQUIRE_WINDOW_S)
+            {
+                self.challengers.pop_front();
+            }
+            if self.challengers.len() < REACQUIRE_SIGHTINGS {
+                return;
+            }
+            self.seen.clear();
+            let confirmed: Vec<_> = self.challengers.drain(..).collect();
+            for (ti, c) in &confirmed[..confirmed.len() - 1] {
+                self.seen.push_back((*ti, *c));
+                self.remember(*ti, c);
+            }
+        } else {
+            self.challengers.clear();
         }
         self.seen.push_back((t, m));
         self.remember(t, &m);
@@ -511,6 +560,53 @@ mod tests {
             .seen
             .push_back((2.0, whole(path(2.0) + Vector3::new(1.0, 1.0, 0.0))));
         assert!((fooled.predict(3.0).expect("tracked") - path(3.0)).norm() > 0.5);
+    }
+
+    #[test]
+    fn whole_sightings_in_a_row_replace_a_track_of_pieces_that_ran_off() {
+        // Seen whole for 2 s at rest, then only in pieces (one camera, depth unmeasured) that
+        // run off at 1 m/s with the arm, while the target stays where it was.
+        let target = Point3::new(-3.0, -0.5, 5.0);
+        let sight = Vector3::new(0.0, 1.0, 0.0);
+        let mut track = TargetTrack::default();
+        let mut t = 0.0;
+        for _ in 0..60 {
+            track.observe(t, whole(target));
+            t += 1.0 / 30.0;
+        }
+        let pieces_from = t;
+        for _ in 0..45 {
+            let off = Vector3::new(0.0, 0.0, 1.0) * (t - pieces_from);
+            track.observe(t, across(target + off, sight));
+            t += 1.0 / 30.0;
+        }
+        let ran_off = (track.predict(t).expect("tracked") - target).norm();
+        assert!(ran_off > 1.0, "the pieces took the track {ran_off} m off");
+        // Three whole sightings far from it (the orange box taken for the sphere, as it was in up
+        // to four frames in a row in ik-follow-box): still left out.
+        let elsewhere = Point3::new(-2.0, 0.5, 5.0);
+        for _ in 0..3 {
+            track.observe(t, whole(elsewhere));
+            t += 1.0 / 30.0;
+        }
+        let after_three = (track.predict(t).expect("tracked") - target).norm();
+        assert!(
+            after_three > 1.0,
+            "three stray sightings moved the track to {after_three} m"
+        );
+        // The target located again, whole, frame after frame: it replaces the track once
+        // REACQUIRE_SIGHTINGS of them agree, not a second later.
+        let located_from = t;
+        for _ in 0..REACQUIRE_SIGHTINGS {
+            track.observe(t, whole(target));
+            t += 1.0 / 30.0;
+        }
+        let error = (track.predict(t).expect("tracked") - target).norm();
+        assert!(
+            error < 0.05,
+            "{error} m off {:.2} s after the target was located again",
+            t - located_from
+        );
     }
 
     /// A sighting of one camera looking along `sight`: only the two directions across it.
