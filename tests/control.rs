@@ -157,10 +157,10 @@ fn vision_follows_the_sphere_not_the_box_beside_it() {
 #[test]
 fn a_target_on_a_triangle_wave_is_followed() {
     // Back and forth at a constant 0.2 m/s with sharp turns, in reach throughout: no sinusoid
-    // explains it, so the track follows it by its local fit alone. Measured 0.08 m RMS: the
-    // issue's goal of 0.05 m is not met; the track overshoots each turn and, while the end
-    // effector's marker hides the target from camera1, knows its y only to within the two
-    // image radii's difference (up to 0.09 m off here).
+    // explains it, so the track follows it by its local fit alone. The issue's goal of 0.05 m is
+    // not met (docs/design.md): the track overshoots each turn and, while the end effector's
+    // marker hides the target from camera1, knows its y only to within the two image radii's
+    // difference.
     let robot = RobotDescription::default_robot();
     let scenario = follow_scenario(
         "x: Triangle(amplitude: 0.8, period: 16.0, offset: 4.0),
