@@ -199,7 +199,6 @@ impl TargetTrack {
             if !agrees {
                 self.challengers.clear();
             }
-            self.challengers.push_back((t, m));
             while self
                 .challengers
                 .front()
@@ -207,14 +206,15 @@ impl TargetTrack {
             {
                 self.challengers.pop_front();
             }
-            if self.challengers.len() < REACQUIRE_SIGHTINGS {
+            // This sighting is the last of them, taken below with the others before it.
+            if self.challengers.len() + 1 < REACQUIRE_SIGHTINGS {
+                self.challengers.push_back((t, m));
                 return;
             }
             self.seen.clear();
-            let confirmed: Vec<_> = self.challengers.drain(..).collect();
-            for (ti, c) in &confirmed[..confirmed.len() - 1] {
-                self.seen.push_back((*ti, *c));
-                self.remember(*ti, c);
+            for (ti, c) in std::mem::take(&mut self.challengers) {
+                self.seen.push_back((ti, c));
+                self.remember(ti, &c);
             }
         } else {
             self.challengers.clear();
