@@ -33,9 +33,19 @@ fn joint_rows(app: &mut App) -> Vec<(usize, JointCommand, JointState)> {
 
 fn simulate(name: &str, seconds: f64) -> Stats {
     let robot = RobotDescription::default_robot();
-    let kinematics = Kinematics::new(&robot);
     let scenario = Scenario::resolve(name, &robot).unwrap();
-    let steps_per_second = scenario.physics_hz.round() as u64;
+    simulate_scenario(&robot, scenario, seconds, 1.0)
+}
+
+/// Runs `scenario` for `seconds`; the tracking figures count after `settle_s`.
+fn simulate_scenario(
+    robot: &RobotDescription,
+    scenario: Scenario,
+    seconds: f64,
+    settle_s: f64,
+) -> Stats {
+    let kinematics = Kinematics::new(robot);
+    let settle_steps = (settle_s * scenario.physics_hz).round() as u64;
     let total = scenario.steps_for(seconds);
     let mut app = simulation_app(robot.clone(), scenario);
     let n = robot.joints.len();
@@ -53,7 +63,7 @@ fn simulate(name: &str, seconds: f64) -> Stats {
                 outside_limits += 1;
             }
         }
-        if step > steps_per_second {
+        if step > settle_steps {
             for (i, (_, c, s)) in rows.iter().enumerate() {
                 let e = s.angle - c.angle;
                 sum[i] += e * e;
@@ -111,6 +121,27 @@ fn physics_tracks_vision1() {
 #[test]
 fn physics_tracks_vision2() {
     check("vision2");
+}
+
+#[test]
+fn a_joint_holds_its_command_while_another_moves_with_the_arm_reaching_out() {
+    // Leaning out (joint2 at 1 rad), joints 1 and 3 turn nearly the same mass. Motors scaled each
+    // by its own joint's inertia alone let the pair ring: a 0.05 rad wobble of joint3's command
+    // swung the held joint1 0.11 rad with the gains of before (docs/design.md, "The motors").
+    let robot = RobotDescription::default_robot();
+    let text = r#"(
+        name: "reaching-out",
+        duration: 12.0,
+        joints: Signals({
+            "joint1": Constant(-0.1),
+            "joint2": Constant(1.0),
+            "joint3": Sine(amplitude: 0.05, period: 1.0, offset: -0.8),
+        }),
+    )"#;
+    let scenario = Scenario::parse(text, std::path::Path::new("reaching-out.ron"), &robot).unwrap();
+    let stats = simulate_scenario(&robot, scenario, 12.0, 3.0);
+    eprintln!("reaching out: rms {:?} max {:?}", stats.rms, stats.max);
+    assert!(stats.max[0] <= 0.02, "joint1 swung {} rad", stats.max[0]);
 }
 
 #[test]

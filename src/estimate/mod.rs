@@ -130,11 +130,11 @@ pub const PIXEL_SIGMA_PX: f64 = 0.082;
 
 /// The standard deviation (rad) of a held joint (one not estimated) about where it is held, with
 /// its axis horizontal: its motor holds it against gravity only so well (joint2, held at 0 in
-/// vision2 and ik-follow, is off by 0.002 rad in the median). See [`held_sigma`].
-pub const HELD_SIGMA_RAD: f64 = 0.0025;
+/// vision2 and ik-follow, is off by 0.0003 rad in the median). See [`held_sigma`].
+pub const HELD_SIGMA_RAD: f64 = 0.0004;
 /// As [`HELD_SIGMA_RAD`], with the axis vertical: gravity does not turn it (joint1, held in
-/// vision1, is off by 0.0003 rad in the median).
-pub const HELD_VERTICAL_SIGMA_RAD: f64 = 0.0003;
+/// vision1, is off by 0.00007 rad in the median).
+pub const HELD_VERTICAL_SIGMA_RAD: f64 = 0.0001;
 
 /// The standard deviation (rad) of a held joint about where it is held, from its world `axis`
 /// (unit): between [`HELD_VERTICAL_SIGMA_RAD`] and [`HELD_SIGMA_RAD`] with the axis's horizontal
