@@ -33,8 +33,8 @@ pub struct ControllerConfig {
     /// Per joint, the speed the controller commands at most (rad/s): the joint's own limit, or
     /// [`MAX_CONTROL_RATE`] if lower, so that the cameras (30 frames/s) can follow the arm.
     pub velocity_limits: Vec<f64>,
-    /// Per joint, the speed commanded at most while the arm changes branch (rad/s): a share
-    /// (`SWING_SHARE`) of the joint's own limit, so that a change the limits force is short.
+    /// Per joint, the speed commanded at most while the arm changes branch (rad/s): the joint's
+    /// own limit, so that a change the limits force is as short as it can be.
     pub swing_velocity_limits: Vec<f64>,
 }
 
@@ -55,11 +55,7 @@ impl ControllerConfig {
                 .iter()
                 .map(|j| j.velocity.min(MAX_CONTROL_RATE))
                 .collect(),
-            swing_velocity_limits: robot
-                .joints
-                .iter()
-                .map(|j| j.velocity * SWING_SHARE)
-                .collect(),
+            swing_velocity_limits: robot.joints.iter().map(|j| j.velocity).collect(),
         }
     }
 }
@@ -80,11 +76,6 @@ impl ControllerConfig {
 /// The fastest the controller moves a joint (rad/s): several times what following the assignment's target
 /// needs (about 0.2 rad/s), and slow enough that no joint turns more than 0.05 rad between frames.
 pub const MAX_CONTROL_RATE: f64 = 1.5;
-
-/// The share of a joint's own speed limit that a branch change goes at: at the whole of it
-/// (5 rad/s) the swing's pull on a frozen joint kicked it 0.3 - 0.66 rad off in one random sweep
-/// scenario, and vision, which holds it at 0, lost the arm.
-pub const SWING_SHARE: f64 = 0.8;
 
 /// Half the range of joint `i` (rad), at least 1e-6.
 pub(super) fn half_range(limits: &[(f64, f64)], i: usize) -> f64 {
