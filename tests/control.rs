@@ -174,5 +174,5 @@ fn a_target_on_a_triangle_wave_is_followed() {
     let t = tracking(&record.rows, &reach, 4.0).expect("controlled");
     eprintln!("{t:#?}");
     assert_eq!(t.reachable_frames, t.frames, "the whole path is in reach");
-    assert!(t.rms_reachable_m <= 0.12, "RMS {} m", t.rms_reachable_m);
+    assert!(t.rms_reachable_m <= 0.07, "RMS {} m", t.rms_reachable_m);
 }

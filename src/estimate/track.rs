@@ -103,8 +103,9 @@ const TRACK_MIN_KEPT: usize = 15;
 /// them, up to [`TRACK_MAX_WINDOW_S`]: one camera alone leaves the depth to them.
 const TRACK_MIN_WHOLE: usize = 10;
 /// No sighting is kept longer than this before the newest (s), unless among the
-/// [`TRACK_MIN_KEPT`] newest.
-const TRACK_MAX_WINDOW_S: f64 = 6.0;
+/// [`TRACK_MIN_KEPT`] newest: older ones held the fit to a motion long gone where the target
+/// turns sharply (docs/design.md).
+const TRACK_MAX_WINDOW_S: f64 = 2.0;
 /// A sighting measures every direction when its weakest direction has at least this fraction of
 /// the information of its strongest.
 const WHOLE_RATIO: f64 = 0.1;
