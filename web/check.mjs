@@ -50,8 +50,10 @@ try {
   while (Date.now() - started < TIMEOUT_MS && errors.length === 0) {
     const frames = Number(await page.evaluate(() => document.body.dataset.frames ?? "0"));
     if (frames > 0 && first === null) {
-      first = (Date.now() - started) / 1000;
-      console.log(`check: first frame pair processed ${first.toFixed(1)} s after opening the page`);
+      // The page's own stamp (its clock from navigation start); this loop only polls.
+      const stamp = await page.evaluate(() => document.body.dataset.firstFrameMs);
+      first = stamp ? Number(stamp) / 1000 : (Date.now() - started) / 1000;
+      console.log(`check: first frame pair processed ${first.toFixed(2)} s after opening the page`);
     }
     if (frames >= FRAMES_WANTED) {
       break;
