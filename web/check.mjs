@@ -39,12 +39,6 @@ try {
 
   const started = Date.now();
   await page.goto(url);
-  const renderer = await page.evaluate(() => {
-    const gl = document.createElement("canvas").getContext("webgl2");
-    const info = gl && gl.getExtension("WEBGL_debug_renderer_info");
-    return gl ? (info ? gl.getParameter(info.UNMASKED_RENDERER_WEBGL) : "webgl2") : "no webgl2";
-  });
-  console.log(`check: renderer ${renderer}; page address now ${page.url()}`);
 
   let first = null;
   while (Date.now() - started < TIMEOUT_MS && errors.length === 0) {
@@ -60,6 +54,13 @@ try {
     }
     await page.waitForTimeout(500);
   }
+  // Asked only now: a WebGL context of its own during the start would take CPU from the page's.
+  const renderer = await page.evaluate(() => {
+    const gl = document.createElement("canvas").getContext("webgl2");
+    const info = gl && gl.getExtension("WEBGL_debug_renderer_info");
+    return gl ? (info ? gl.getParameter(info.UNMASKED_RENDERER_WEBGL) : "webgl2") : "no webgl2";
+  });
+  console.log(`check: renderer ${renderer}; page address now ${page.url()}`);
   const status = await page.evaluate(() => document.getElementById("status")?.textContent ?? "");
   const frames = Number(await page.evaluate(() => document.body.dataset.frames ?? "0"));
   console.log(`check: status "${status}"`);
