@@ -83,13 +83,6 @@ fn spawn_viewer(
     } else {
         bevy::render::view::Tonemapping::default()
     };
-    // In the browser the view is drawn as the capture cameras draw (nor dithered): one pipeline
-    // fewer to compile before the first frame.
-    let dither = if cfg!(target_arch = "wasm32") {
-        bevy::render::view::DebandDither::Disabled
-    } else {
-        bevy::render::view::DebandDither::Enabled
-    };
     commands.spawn((
         Camera3d::default(),
         tonemapping,
@@ -98,7 +91,6 @@ fn spawn_viewer(
         RenderLayers::from_layers(&[0, VIEW_ONLY_LAYER]),
         // Multisampling triples the view's cost on a software renderer.
         bevy::render::view::Msaa::Off,
-        dither,
     ));
     // The ghost: a pale sphere, smaller than the target, for the view alone.
     let light = light.map(|l| *l).unwrap_or_default();
