@@ -157,10 +157,9 @@ fn vision_follows_the_sphere_not_the_box_beside_it() {
 #[test]
 fn a_target_on_a_triangle_wave_is_followed() {
     // Back and forth at a constant 0.2 m/s with sharp turns, in reach throughout: no sinusoid
-    // explains it, so the track follows it by its local fit alone. The issue's goal of 0.05 m is
-    // not met (docs/design.md): the track overshoots each turn and, while the end effector's
-    // marker hides the target from camera1, knows its y only to within the two image radii's
-    // difference.
+    // explains it, so the track follows it by its local fit alone. While the end effector's
+    // marker hides the target from camera1, the track knows its y only to within the two image
+    // radii's difference, until a sliver of it shows beside the marker.
     let robot = RobotDescription::default_robot();
     let scenario = follow_scenario(
         "x: Triangle(amplitude: 0.8, period: 16.0, offset: 4.0),
@@ -174,5 +173,5 @@ fn a_target_on_a_triangle_wave_is_followed() {
     let t = tracking(&record.rows, &reach, 4.0).expect("controlled");
     eprintln!("{t:#?}");
     assert_eq!(t.reachable_frames, t.frames, "the whole path is in reach");
-    assert!(t.rms_reachable_m <= 0.07, "RMS {} m", t.rms_reachable_m);
+    assert!(t.rms_reachable_m <= 0.05, "RMS {} m", t.rms_reachable_m);
 }

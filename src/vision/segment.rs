@@ -320,8 +320,8 @@ pub struct Region {
     /// Largest distance from the centroid to the centre of one of its pixels (px).
     pub max_radius: f64,
     /// Centres (px) of its pixels on the free rim: those next to background, where the object's
-    /// own outline is seen, rather than next to another marker colour, a dark link in front of it
-    /// or the frame's edge.
+    /// own outline is seen (also where another marker or a dark link borders them too), but not
+    /// at the frame's edge.
     pub rim: Vec<Vector2<f64>>,
     /// Centres (px) of its edge pixels next to exactly one other palette colour (and to nothing
     /// else that is not its own colour), with that colour's index: where it meets another
@@ -488,16 +488,14 @@ impl Segmenter {
                     bounds[3].max(v),
                 ];
                 // On the free rim: a 4-neighbour is background (no palette colour, not dark), and
-                // none is off the frame.
+                // none is off the frame. The outline passes between it and that neighbour whatever
+                // else borders it: a sliver a pixel wide beside a marker in front is all outline.
                 let neighbours = [(-1, 0), (1, 0), (0, -1), (0, 1)]
                     .map(|(dx, dy)| at(u as i64 + dx, v as i64 + dy));
                 let free = neighbours.iter().any(|n| matches!(n, Some((0, false))));
                 let framed = neighbours.iter().all(Option::is_some);
-                let occluded = neighbours
-                    .iter()
-                    .any(|n| matches!(n, Some((c, dark)) if (*c != 0 && *c != class) || (*c == 0 && *dark)));
                 let centre = Vector2::new(u as f64 + 0.5, v as f64 + 0.5);
-                if free && framed && !occluded {
+                if free && framed {
                     rim.push(centre);
                 } else if framed && !free {
                     // Next to one other colour only (no background, nothing dark)?
@@ -771,7 +769,8 @@ mod tests {
             "the hidden part pulls yellow's centroid away"
         );
         // Where they meet: blue's edge against yellow (colour 1) is blue's own outline; yellow's
-        // edge against blue (colour 2) is not yellow's, and is not on its free rim either.
+        // edge against blue (colour 2) is not yellow's, and is not on its free rim either: every
+        // pixel of that lies on yellow's own outline (within the pixel next to it).
         let data = frame(100, 100, &discs);
         let blue_region = &s.regions(&data, 100, 100, 2, &blue).unwrap()[0];
         let yellow_region = &s.regions(&data, 100, 100, 1, &yellow).unwrap()[0];
@@ -785,12 +784,14 @@ mod tests {
             assert!((p - Vector2::new(50.0, 50.0)).norm() < 15.5, "{p}");
         }
         assert!(yellow_region.against.iter().all(|(_, k)| *k == 2));
-        assert!(
-            yellow_region
-                .rim
-                .iter()
-                .all(|p| (p - Vector2::new(62.0, 50.0)).norm() > 9.0)
-        );
+        assert!(yellow_region.rim.len() > 40, "{:?}", yellow_region.rim);
+        for p in &yellow_region.rim {
+            let off = (p - Vector2::new(50.0, 50.0)).norm() - 15.0;
+            assert!(
+                (-1.0..=0.0).contains(&off),
+                "{p} lies {off} px off yellow's outline"
+            );
+        }
         let blue_outline = blue_region.rim.len() + blue_region.against.len();
         assert!(
             blue_outline > 40,
@@ -885,6 +886,31 @@ mod tests {
                     proptest::prop_assert_eq!(b.bounds, bounds);
                 }
             }
+        }
+    }
+
+    #[test]
+    fn a_sliver_beside_a_marker_in_front_is_outline() {
+        // Orange (colour 4) behind red, showing only a crescent a pixel wide on its left, as the
+        // target does behind the end effector's marker when the arm is almost on it.
+        let s = Segmenter::new(&palette(), SegmentOptions::default());
+        let (centre, radius) = (Vector2::new(50.0, 50.0), 8.0);
+        let discs = [
+            (centre.x, centre.y, radius, [1.0, 0.5, 0.0], 1.0),
+            (51.5, 50.0, 8.6, [0.8, 0.0, 0.0], 1.0),
+        ];
+        let data = frame(100, 100, &discs);
+        let blobs = s.segment(&data, 100, 100).unwrap();
+        let orange = &s.regions(&data, 100, 100, 4, &blobs[4]).unwrap()[0];
+        // Every pixel of it is outline: next to background on its left, red on its right.
+        assert_eq!(orange.rim.len() as u64, orange.blob.area, "{orange:?}");
+        assert!(orange.rim.len() >= 5, "{orange:?}");
+        for p in &orange.rim {
+            let off = (p - centre).norm() - radius;
+            assert!(
+                (-1.0..=0.0).contains(&off),
+                "{p} lies {off} px off the outline"
+            );
         }
     }
 }
