@@ -260,7 +260,9 @@ impl TargetLocator {
                     })
                     .collect(),
             ),
-            (None, Some(p)) => self.measure_pieces(&regions[..n], p, markers),
+            (None, Some(p)) => {
+                self.measure_pieces(&regions[..n], p, track.held().unwrap_or(p), markers)
+            }
             (None, None) => (None, Vec::new()),
         };
         TargetObservation {
@@ -334,11 +336,13 @@ impl TargetLocator {
 
     /// What the pieces of the target near its predicted position `predicted` measure (see
     /// [`measure_sphere`]) and, in each camera where nothing of it shows there, the marker disc it
-    /// hides behind.
+    /// hides behind; in the directions they do not measure, held at `held` (where the track had
+    /// it at its last sighting, see [`TargetTrack::held`]).
     fn measure_pieces(
         &self,
         regions: &[Vec<Region>],
         predicted: Point3<f64>,
+        held: Point3<f64>,
         markers: &MarkerScene,
     ) -> (Option<SphereMeasurement>, Vec<TargetSeen>) {
         let views = self.views(regions, predicted, PREDICTED_MARGIN_PX, markers);
@@ -350,7 +354,7 @@ impl TargetLocator {
         let mut parts = Vec::new();
         let mut seen = vec![TargetSeen::Unseen; views.len()];
         if views.iter().any(shows)
-            && let Some(m) = measure_sphere(&self.cameras, &views, self.radius, predicted)
+            && let Some(m) = measure_sphere(&self.cameras, &views, self.radius, held)
         {
             parts.push(m);
             for (s, v) in seen.iter_mut().zip(&views) {
@@ -367,7 +371,7 @@ impl TargetLocator {
                     .get(c)
                     .map(|d| d.iter().flatten().copied().collect())
                     .unwrap_or_default();
-                if let Some(m) = self.hidden_behind(c, predicted, &discs) {
+                if let Some(m) = self.hidden_behind(c, predicted, held, &discs) {
                     parts.push(m);
                     seen[c] = TargetSeen::Behind;
                 }
@@ -379,11 +383,12 @@ impl TargetLocator {
     /// The target hidden in camera `c` behind one of `discs` (centre, radius; px): the nearest
     /// larger one that its predicted image centre lies on. Its image centre is then within the
     /// difference of the radii of the disc's centre: a measurement of the two directions across
-    /// that line of sight.
+    /// that line of sight, at the depth of `held` along it.
     fn hidden_behind(
         &self,
         c: usize,
         predicted: Point3<f64>,
+        held: Point3<f64>,
         discs: &[ImageDisc],
     ) -> Option<SphereMeasurement> {
         let camera = self.cameras.get(c)?;
@@ -396,7 +401,7 @@ impl TargetLocator {
             .min_by(|a, b| offset(a).total_cmp(&offset(b)))?;
         let sigma_px = (disc_radius - radius).max(HIDDEN_MIN_SLACK_PX) / 2.0;
         let (origin, direction) = camera.back_project(&disc_centre);
-        let depth = (predicted - origin).dot(&direction);
+        let depth = (held - origin).dot(&direction);
         let centre = origin + direction.into_inner() * depth;
         // Weights in the units of the rim and centre residuals (a whole centroid's coordinate,
         // known to CENTRE_SIGMA_PX, weighs 1), per m across the line of sight.

@@ -7,7 +7,7 @@ use std::collections::VecDeque;
 
 use nalgebra::{DMatrix, DVector, Point3, Vector3};
 
-use crate::vision::sphere::{MEASURE_PULL, SphereMeasurement};
+use crate::vision::sphere::SphereMeasurement;
 
 /// The target's recent sightings, for a prediction of where it is now. The arm hides the target
 /// whenever the end effector is on it, so whole sightings come in bursts with gaps of up to a
@@ -115,9 +115,6 @@ const WHOLE_RATIO: f64 = 0.1;
 const ACCELERATION_HORIZON_S: f64 = 2.0;
 /// The target is not extrapolated further than this past its last observation (s).
 const MAX_EXTRAPOLATION_S: f64 = 4.0;
-/// A sighting measures nothing in a direction whose information is below this fraction of its
-/// strongest: ten times the pull ([`MEASURE_PULL`]) that keeps a piece's unmeasured depth finite.
-const UNMEASURED_RATIO: f64 = 10.0 * MEASURE_PULL;
 
 /// Per coordinate, how well a measurement measures it with the others free (1 / its variance).
 fn coordinate_weights(m: &SphereMeasurement) -> Option<Vector3<f64>> {
@@ -223,7 +220,6 @@ impl TargetTrack {
         } else {
             self.challengers.clear();
         }
-        let m = self.held_where_unmeasured(m);
         self.seen.push_back((t, m));
         self.remember(t, &m);
         // The last TRACK_WINDOW_S of sightings, but never fewer than TRACK_MIN_KEPT: a sighting
@@ -241,29 +237,6 @@ impl TargetTrack {
             whole -= usize::from(front_whole);
             self.seen.pop_front();
         }
-    }
-
-    /// `m` with its centre, in the directions it measures nothing (a piece's depth, which only the
-    /// pull towards the prediction holds), moved to where the track had the target at its last
-    /// sighting: pulled to the prediction instead, each such sighting would confirm the velocity
-    /// the track had, and a coordinate no camera measures would run on at it.
-    fn held_where_unmeasured(&self, m: SphereMeasurement) -> SphereMeasurement {
-        let Some(held) = self.seen.back().and_then(|(t0, _)| self.predict(*t0)) else {
-            return m;
-        };
-        let eigen = m.information.symmetric_eigen();
-        let strongest = eigen.eigenvalues.max();
-        let mut centre = m.centre;
-        for (value, direction) in eigen
-            .eigenvalues
-            .iter()
-            .zip(eigen.eigenvectors.column_iter())
-        {
-            if *value < UNMEASURED_RATIO * strongest {
-                centre += direction * direction.dot(&(held - m.centre));
-            }
-        }
-        SphereMeasurement { centre, ..m }
     }
 
     /// Adds a sighting to the periodic fit's history, and fits again when due.
@@ -388,6 +361,15 @@ impl TargetTrack {
             },
             cost,
         ))
+    }
+
+    /// Where the track had the target at its last sighting: what a sighting that measures only
+    /// some directions is held to in the others (held to the prediction instead, each such
+    /// sighting would confirm the velocity the track had, and a coordinate no camera measures
+    /// would run on at it).
+    pub fn held(&self) -> Option<Point3<f64>> {
+        let &(t_last, _) = self.seen.back()?;
+        self.predict(t_last)
     }
 
     /// Where the target is at time `t`: per coordinate, the periodic motion where it was fitted,
@@ -712,40 +694,54 @@ mod tests {
     }
 
     #[test]
-    fn a_coordinate_only_pieces_pull_on_holds_still_and_a_measured_one_keeps_its_speed() {
+    fn pieces_held_where_the_track_last_had_the_target_hold_an_unmeasured_coordinate_still() {
         // Seen whole for 1 s moving at 0.5 m/s in y and 0.2 m/s in x, then for 6 s only by
-        // camera2 (along y): its pieces measure x and z, and pull y to where the track predicts
-        // it, as `measure_sphere` does. Through the first 2 s the whole sightings still carry y
-        // on at their speed (a hidden target goes on moving); once they are out of the window,
-        // nothing measures y.
+        // camera2 (along y): its pieces measure x and z, and y only by the pull towards where
+        // they are held (`measure_sphere`'s start). Through the first 2 s the whole sightings
+        // still carry y on at their speed (a hidden target goes on moving); once they are out of
+        // the window, nothing measures y.
         let path = |t: f64| Point3::new(4.0 + 0.2 * t, 2.0 + 0.5 * t, 5.5);
-        let mut track = TargetTrack::default();
-        let mut y_at = Vec::new();
-        for k in 0..210 {
-            let t = k as f64 / 30.0;
-            if t < 1.0 {
-                track.observe(t, whole(path(t)));
-            } else {
-                let mut seen = path(t);
-                seen.y = track.predict(t).expect("tracked").y;
-                track.observe(t, across(seen, Vector3::y()));
+        let follow = |held: bool| {
+            let mut track = TargetTrack::default();
+            let mut y_at = Vec::new();
+            for k in 0..210 {
+                let t = k as f64 / 30.0;
+                if t < 1.0 {
+                    track.observe(t, whole(path(t)));
+                } else {
+                    let start = match held {
+                        true => track.held(),
+                        false => track.predict(t),
+                    };
+                    let mut seen = path(t);
+                    seen.y = start.expect("tracked").y;
+                    track.observe(t, across(seen, Vector3::y()));
+                }
+                if k % 30 == 29 {
+                    y_at.push(track.predict(t).expect("tracked").y);
+                }
             }
-            if k % 30 == 29 {
-                y_at.push(track.predict(t).expect("tracked").y);
-            }
-        }
-        // Pulled to the prediction, each piece confirmed the velocity it had: y went on at
-        // 0.5 m/s to the end, 1.5 m over the last 3 s.
-        let moved = (y_at[6] - y_at[5]).abs();
+            let t = 209.0 / 30.0;
+            let x_off = (track.predict(t).expect("tracked").x - path(t).x).abs();
+            assert!(x_off < 0.005, "x, measured throughout, {x_off} m off");
+            y_at
+        };
+        // Held to the prediction, each piece confirms the velocity the track had: y goes on at
+        // 0.5 m/s to the end.
+        let predicted = follow(false);
+        let moved = predicted[6] - predicted[5];
+        assert!(
+            moved > 0.4,
+            "held to the prediction, y moved {moved} m in the last second"
+        );
+        let held = follow(true);
+        let moved = (held[6] - held[5]).abs();
         assert!(moved < 0.1, "y moved {moved} m in the last second");
-        let (lo, hi) = y_at[3..]
+        let (lo, hi) = held[3..]
             .iter()
             .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), y| {
                 (lo.min(*y), hi.max(*y))
             });
         assert!(hi - lo < 0.3, "y spread over {} m in the last 3 s", hi - lo);
-        let t = 209.0 / 30.0;
-        let x_off = (track.predict(t).expect("tracked").x - path(t).x).abs();
-        assert!(x_off < 0.005, "x, measured throughout, {x_off} m off");
     }
 }
