@@ -320,8 +320,8 @@ pub struct Region {
     /// Largest distance from the centroid to the centre of one of its pixels (px).
     pub max_radius: f64,
     /// Centres (px) of its pixels on the free rim: those next to background, where the object's
-    /// own outline is seen (also where another marker or a dark link borders them too), but not
-    /// at the frame's edge.
+    /// own outline is seen (even where another marker or a dark link borders them as well), but
+    /// not at the frame's edge.
     pub rim: Vec<Vector2<f64>>,
     /// Centres (px) of its edge pixels next to exactly one other palette colour (and to nothing
     /// else that is not its own colour), with that colour's index: where it meets another
@@ -770,7 +770,7 @@ mod tests {
         );
         // Where they meet: blue's edge against yellow (colour 1) is blue's own outline; yellow's
         // edge against blue (colour 2) is not yellow's, and is not on its free rim either: every
-        // pixel of that lies on yellow's own outline (within the pixel next to it).
+        // pixel of its free rim lies on yellow's own outline (within the pixel next to it).
         let data = frame(100, 100, &discs);
         let blue_region = &s.regions(&data, 100, 100, 2, &blue).unwrap()[0];
         let yellow_region = &s.regions(&data, 100, 100, 1, &yellow).unwrap()[0];
