@@ -127,6 +127,27 @@ pub const FIGURES: &[&str] = &[
     "fk_mean_image_vs_fk_m",
 ];
 
+/// The columns of `sweep.csv` after [`FIGURES`]: per joint, how its estimate's sigma covers its
+/// error (the frames with a sigma, and the shares of them within one and two sigma).
+pub const CALIBRATION: &[&str] = &[
+    "j1_sigma_frames",
+    "j1_within_1_sigma",
+    "j1_within_2_sigma",
+    "j2_sigma_frames",
+    "j2_within_1_sigma",
+    "j2_within_2_sigma",
+    "j3_sigma_frames",
+    "j3_within_1_sigma",
+    "j3_within_2_sigma",
+    "j4_sigma_frames",
+    "j4_within_1_sigma",
+    "j4_within_2_sigma",
+];
+
+/// The bands of a calibrated sigma's shares within one and two sigma that `sweep.md` counts
+/// scenarios in (a Gaussian one gives 0.68 and 0.95).
+pub const CALIBRATED_BANDS: [(f64, f64); 2] = [(0.6, 0.75), (0.9, 0.98)];
+
 /// One scenario's line of `sweep.csv`, as text (so that merged shards are byte for byte the
 /// sweep run whole).
 #[derive(Clone, Debug, PartialEq)]
@@ -137,7 +158,7 @@ pub struct SweepRow {
     pub scenario: String,
     /// What kind it is: `joints`, `poses`, `follow` or `follow-all4`.
     pub kind: String,
-    /// One cell per [`FIGURES`] entry.
+    /// One cell per [`FIGURES`] entry, then one per [`CALIBRATION`] entry.
     pub figures: Vec<String>,
 }
 
@@ -183,6 +204,12 @@ impl SweepRow {
                 .map(|f| number(f.mean_image_vs_fk_m))
                 .unwrap_or_default(),
         );
+        for j in ["j1", "j2", "j3", "j4"] {
+            let e = summary.joints.get(j).filter(|e| e.sigma_frames > 0);
+            figures.push(e.map(|e| e.sigma_frames.to_string()).unwrap_or_default());
+            figures.push(e.map(|e| number(e.within_1_sigma)).unwrap_or_default());
+            figures.push(e.map(|e| number(e.within_2_sigma)).unwrap_or_default());
+        }
         Self {
             index,
             scenario: summary.scenario.clone(),
@@ -207,6 +234,7 @@ fn header() -> Vec<String> {
     ["index", "scenario", "kind"]
         .iter()
         .chain(FIGURES)
+        .chain(CALIBRATION)
         .map(|s| s.to_string())
         .collect()
 }
@@ -496,12 +524,14 @@ pub fn read_csv(path: &Path) -> Result<Vec<SweepRow>, SweepError> {
             let cells: Vec<&str> = line.split(',').collect();
             let index = cells.first().and_then(|c| c.parse::<usize>().ok());
             match index {
-                Some(index) if cells.len() == 3 + FIGURES.len() => Ok(SweepRow {
-                    index,
-                    scenario: cells[1].into(),
-                    kind: cells[2].into(),
-                    figures: cells[3..].iter().map(|c| c.to_string()).collect(),
-                }),
+                Some(index) if cells.len() == 3 + FIGURES.len() + CALIBRATION.len() => {
+                    Ok(SweepRow {
+                        index,
+                        scenario: cells[1].into(),
+                        kind: cells[2].into(),
+                        figures: cells[3..].iter().map(|c| c.to_string()).collect(),
+                    })
+                }
                 _ => Err(file_error(path, format!("line {}: not a sweep row", n + 2))),
             }
         })
@@ -596,7 +626,62 @@ fn write_spread(path: &Path, rows: &[SweepRow], what: &str) -> Result<(), SweepE
             worst
         ));
     }
+    md.push_str(&calibration_table(rows));
     std::fs::write(path, md).map_err(|e| file_error(path, e))
+}
+
+/// The part of `sweep.md` on the estimate's sigma: per joint, the shares within one and two sigma
+/// over every scenario's frames together, and how they spread from scenario to scenario.
+fn calibration_table(rows: &[SweepRow]) -> String {
+    let [(lo1, hi1), (lo2, hi2)] = CALIBRATED_BANDS;
+    let mut md = format!(
+        "\n## The estimate's sigma\n\nPer joint, the share of frames whose error is within one and within two of the \
+         estimate's own sigma (a calibrated, Gaussian sigma gives 0.68 and 0.95): over all the \
+         scenarios' frames together, then per scenario (median, least and most, and how many lie \
+         within {lo1} - {hi1} and {lo2} - {hi2}).\n\n| joint | scenarios | frames | within 1 sigma | within 2 sigma | \
+         per scenario, within 1: median (least - most) | within 2: median (least - most) | \
+         scenarios in band, 1 / 2 sigma |\n| --- | --- | --- | --- | --- | --- | --- | --- |\n"
+    );
+    let first = FIGURES.len();
+    for (j, joint) in ["j1", "j2", "j3", "j4"].iter().enumerate() {
+        let cell = |r: &SweepRow, k: usize| -> Option<f64> {
+            r.figures.get(first + 3 * j + k)?.parse::<f64>().ok()
+        };
+        let runs: Vec<[f64; 3]> = rows
+            .iter()
+            .filter_map(|r| Some([cell(r, 0)?, cell(r, 1)?, cell(r, 2)?]))
+            .filter(|[n, w1, w2]| *n > 0.0 && w1.is_finite() && w2.is_finite())
+            .collect();
+        if runs.is_empty() {
+            continue;
+        }
+        let frames: f64 = runs.iter().map(|r| r[0]).sum();
+        let pooled = |k: usize| runs.iter().map(|r| r[0] * r[k]).sum::<f64>() / frames;
+        let spread = |k: usize| {
+            let mut v: Vec<f64> = runs.iter().map(|r| r[k]).collect();
+            v.sort_by(f64::total_cmp);
+            format!(
+                "{:.2} ({:.2} - {:.2})",
+                quantile(&v, 0.5),
+                v[0],
+                v[v.len() - 1]
+            )
+        };
+        let in_band = |k: usize, (lo, hi): (f64, f64)| {
+            runs.iter().filter(|r| (lo..=hi).contains(&r[k])).count()
+        };
+        md.push_str(&format!(
+            "| {joint} | {} | {frames} | {:.3} | {:.3} | {} | {} | {} / {} |\n",
+            runs.len(),
+            pooled(1),
+            pooled(2),
+            spread(1),
+            spread(2),
+            in_band(1, (lo1, hi1)),
+            in_band(2, (lo2, hi2)),
+        ));
+    }
+    md
 }
 
 #[cfg(test)]
@@ -652,5 +737,37 @@ mod tests {
         assert_eq!(quantile(&v, 0.5), 3.0);
         assert_eq!(quantile(&v, 1.0), 5.0);
         assert!((quantile(&v, 0.95) - 4.8).abs() < 1e-12);
+    }
+
+    #[test]
+    fn the_sigma_table_pools_the_frames_and_counts_the_scenarios_in_band() {
+        // Two scenarios estimating j1 (100 frames at 0.7 / 0.96, 300 at 0.5 / 0.9), one without.
+        let row = |index: usize, j1: [&str; 3]| {
+            let mut figures = vec![String::new(); FIGURES.len() + CALIBRATION.len()];
+            for (k, v) in j1.iter().enumerate() {
+                figures[FIGURES.len() + k] = v.to_string();
+            }
+            SweepRow {
+                index,
+                scenario: format!("s{index}"),
+                kind: "joints".into(),
+                figures,
+            }
+        };
+        let rows = [
+            row(0, ["100", "0.7", "0.96"]),
+            row(1, ["300", "0.5", "0.9"]),
+            row(2, ["", "", ""]),
+        ];
+        let md = calibration_table(&rows);
+        // Pooled: (100 * 0.7 + 300 * 0.5) / 400 = 0.55 and (96 + 270) / 400 = 0.915; one scenario
+        // in the one-sigma band, both in the two-sigma band (its ends count).
+        assert!(
+            md.contains(
+                "| j1 | 2 | 400 | 0.550 | 0.915 | 0.60 (0.50 - 0.70) | 0.93 (0.90 - 0.96) | 1 / 2 |"
+            ),
+            "{md}"
+        );
+        assert!(!md.contains("| j2 |"), "{md}");
     }
 }

@@ -44,5 +44,8 @@ fn two_shards_merged_are_the_sweep_run_whole() {
         md.contains("| j2_mean_rad | 3 |") || md.contains("median"),
         "{md}"
     );
+    // Every scenario estimates joint3, and its sigma's cover is tabled over their frames.
+    assert!(md.contains("## The estimate's sigma"), "{md}");
+    assert!(md.contains("| j3 | 3 | "), "{md}");
     let _ = std::fs::remove_dir_all(&base);
 }

@@ -42,6 +42,8 @@ pub struct EstimateError {
     pub hidden_mean_abs_err: f64,
     /// Largest |estimate - truth| over those frames (rad).
     pub hidden_max_abs_err: f64,
+    /// Frames whose estimate has a sigma for this joint (those the two shares below are of).
+    pub sigma_frames: u64,
     /// Fraction of the frames with a sigma whose |estimate - truth| is at most one sigma (0.68
     /// for a calibrated, Gaussian one).
     pub within_1_sigma: f64,
@@ -381,6 +383,7 @@ pub fn estimate_errors(estimated: &[bool], rows: &[RecordRow]) -> BTreeMap<Strin
                     hidden_mean_abs_err: hidden.iter().fold(0.0, |a, e| a + e)
                         / hidden.len().max(1) as f64,
                     hidden_max_abs_err: hidden.iter().fold(0.0, |m, e| m.max(*e)),
+                    sigma_frames: z.len() as u64,
                     within_1_sigma: within(1.0),
                     within_2_sigma: within(2.0),
                 },
