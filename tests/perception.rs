@@ -48,6 +48,34 @@ fn meets_the_vision_bar(robot: RobotDescription, name: &str, joints: usize) {
             e.max_abs_err
         );
     }
+    // The sigma is of the error's size. 8 s hold only about six independent errors per joint
+    // (scripts/sigma-judge), so a calibrated sigma's median |error| / sigma lies within 0.15 - 1.6
+    // in 99 % of runs (0.67 expected); the fit's spread, reported as the sigma before, gave 0.04 -
+    // 0.10.
+    for i in (0..estimated.len()).filter(|&i| estimated[i]) {
+        let mut z: Vec<f64> = record
+            .rows
+            .iter()
+            .filter_map(|r| {
+                let e = r.estimate.as_ref()?;
+                Some((e.q[i] - r.truth[i]).abs() / e.sigma[i]?)
+            })
+            .collect();
+        assert!(
+            z.len() >= 75,
+            "joint{}: {} frames with a sigma",
+            i + 1,
+            z.len()
+        );
+        z.sort_by(f64::total_cmp);
+        let median = z[z.len() / 2];
+        eprintln!("joint{}: median |error| / sigma {median:.3}", i + 1);
+        assert!(
+            (0.15..=1.6).contains(&median),
+            "joint{}: median |error| / sigma {median}",
+            i + 1
+        );
+    }
     // Estimates never come from the future: each is filed at its own frames' time.
     for row in &record.rows {
         if let Some(e) = &row.estimate {
