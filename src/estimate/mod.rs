@@ -128,12 +128,6 @@ pub const RATE_SIGMA: f64 = 0.06;
 /// sigma: the spread of the centres of whole markers about their spheres' image centres.
 pub const PIXEL_SIGMA_PX: f64 = 0.082;
 
-/// A free-rim pixel of the end effector's marker is, for the reported sigma, off its sphere by this
-/// share of what the others' are (the fit weighs every rim pixel alike, [`RIM_WEIGHT`]): that
-/// marker is the smallest, and with its rims counted like the others' the joint it alone sets
-/// (joint4) lay within one sigma in 0.75 - 0.79 of the frames where joint2 is held.
-pub const END_MARKER_RIM_NOISE: f64 = 0.7;
-
 /// The standard deviation (rad) of a held joint (one not estimated) about where it is held, with
 /// its axis horizontal: its motor holds it against gravity only so well (joint2, held at 0 in
 /// vision2 and ik-follow, is off by 0.0003 rad in the median). See [`held_sigma`].
@@ -549,30 +543,13 @@ impl JointEstimator {
                 .map(|inv| (inv[(k, k)].max(0.0) * scale).sqrt())
                 .filter(|s| s.is_finite());
         }
-        // The standard deviation reported: PIXEL_SIGMA_PX on every weighted image residual, less
-        // on the end effector's marker's rims (END_MARKER_RIM_NOISE); not the fit's residual,
-        // which is mostly the models' own misfit (green's rim against the white base). Plus what
-        // the held joints' own deviation from where they are held (HELD_SIGMA_RAD: they sag under
-        // gravity) moves the fitted ones by.
+        // The standard deviation reported: PIXEL_SIGMA_PX on every weighted image residual (the
+        // fit's residual is mostly the models' own misfit, green's rim against the white base,
+        // not the error of the centres), and what the held joints' own deviation from where they
+        // are held (HELD_SIGMA_RAD: they sag under gravity) moves the fitted ones by.
         let mut sigma = vec![None; start.len()];
         if let Some(inv) = &inverse {
-            // The fit's weights with the rims of the end effector's marker less noisy: a sandwich.
-            let end_marker = self.kinematics.end_effector_marker();
-            let mut noise = DVector::from_element(r.len(), PIXEL_SIGMA_PX.powi(2));
-            let mut row = 0;
-            for observation in observations {
-                let rows = observation.residuals();
-                if let Observation::Rim { marker, .. } = observation
-                    && Some(*marker) == end_marker
-                {
-                    noise
-                        .rows_mut(row, rows)
-                        .scale_mut(END_MARKER_RIM_NOISE.powi(2));
-                }
-                row += rows;
-            }
-            let mut covariance =
-                inv * (jacobian.transpose() * DMatrix::from_diagonal(&noise) * &jacobian) * inv;
+            let mut covariance = inv * PIXEL_SIGMA_PX.powi(2);
             let held: Vec<usize> = (0..start.len())
                 .filter(|&i| !self.config.estimated[i])
                 .collect();
@@ -758,73 +735,6 @@ mod tests {
             assert!(
                 (0.92..=0.98).contains(&w2),
                 "{estimated:?}: {w2} within two"
-            );
-        }
-    }
-
-    #[test]
-    fn the_sigma_is_calibrated_for_the_end_markers_rim_off_by_the_noise_it_assumes() {
-        // The red marker (the end effector's) half hidden in camera1 and fitted by its rim, each
-        // rim pixel off the outline by END_MARKER_RIM_NOISE of a rim pixel's noise
-        // (PIXEL_SIGMA_PX at RIM_WEIGHT), the whole markers' centroids by PIXEL_SIGMA_PX: the
-        // sigma, a sandwich over the fit's even weights, covers how far that noise moves the
-        // estimate as a standard deviation should. (From the estimate without noise: the test's
-        // outline, half a pixel in along the image radius, is itself off by 0.5 mrad in joint4.)
-        let q = [0.7, 0.3, -0.4, 0.8];
-        let red = 3;
-        let rim_noise = END_MARKER_RIM_NOISE * PIXEL_SIGMA_PX / RIM_WEIGHT.sqrt();
-        let mut rng = Xorshift::new(5);
-        let mut run = |noise: f64| {
-            let (mut est, k, cameras, radii) = estimator([true; 4]);
-            est.previous = q.to_vec();
-            est.config.prior_weight = 0.0;
-            let mut blobs = ideal_blobs(&k, &cameras, &radii, &q);
-            for b in blobs.iter_mut().flatten() {
-                b.centroid +=
-                    Vector2::new(normal(&mut rng), normal(&mut rng)) * PIXEL_SIGMA_PX * noise;
-            }
-            let centres = k.marker_centres(&q);
-            let image = cameras[0]
-                .project_sphere(&centres[red], radii[red])
-                .unwrap();
-            blobs[0][red].area = (image.area * 0.5) as u64;
-            blobs[0][red].centroid = image.centre + Vector2::new(-0.42 * image.radius(), 0.0);
-            let rim = outline(&cameras[0], &centres[red], radii[red], (1.7, 4.6))
-                .into_iter()
-                .map(|p| p + (p - image.centre).normalize() * rim_noise * noise * normal(&mut rng))
-                .collect();
-            let mut regions = vec![vec![Vec::new(); 4]; 2];
-            regions[0][red] = vec![Region {
-                blob: blobs[0][red],
-                max_radius: image.radius(),
-                rim,
-                against: Vec::new(),
-            }];
-            let e = est.estimate(&blobs, &regions);
-            assert_eq!(e.detections[0][red].visibility, Visibility::Partial);
-            e
-        };
-        let still = run(0.0);
-        let (mut within, mut within2, n) = ([0usize; 4], [0usize; 4], 400);
-        for _ in 0..n {
-            let e = run(1.0);
-            for j in 0..4 {
-                let z = (e.q[j] - still.q[j]).abs() / e.sigma[j].unwrap();
-                within[j] += usize::from(z <= 1.0);
-                within2[j] += usize::from(z <= 2.0);
-            }
-        }
-        for j in 0..4 {
-            let (w1, w2) = (within[j] as f64 / n as f64, within2[j] as f64 / n as f64);
-            assert!(
-                (0.62..=0.74).contains(&w1),
-                "joint{}: {w1} within one sigma",
-                j + 1
-            );
-            assert!(
-                (0.92..=0.98).contains(&w2),
-                "joint{}: {w2} within two",
-                j + 1
             );
         }
     }
