@@ -13,6 +13,7 @@ use std::str::FromStr;
 
 use crate::headless::{self, RunError, RunOptions};
 use crate::report::Summary;
+use crate::report::stats::joint_key;
 use crate::rng::Xorshift;
 use crate::robot::RobotDescription;
 use crate::scenario::{HeldPose, JointMotion, Scenario, Signal, SineTerm, TargetMotion};
@@ -127,6 +128,9 @@ pub const FIGURES: &[&str] = &[
     "fk_mean_image_vs_fk_m",
 ];
 
+/// How many joints `sweep.csv` has columns for (`j1` - `j4`).
+const JOINTS: usize = 4;
+
 /// The columns of `sweep.csv` after [`FIGURES`]: per joint, how its estimate's sigma covers its
 /// error (the frames with a sigma, and the shares of them within one and two sigma).
 pub const CALIBRATION: &[&str] = &[
@@ -176,11 +180,11 @@ impl SweepRow {
         };
         let tracking = summary.tracking.as_ref();
         let mut figures: Vec<String> = Vec::new();
-        for j in ["j1", "j2", "j3", "j4"] {
-            figures.push(joint(j, |e| e.mean_abs_err));
+        for j in (0..JOINTS).map(joint_key) {
+            figures.push(joint(&j, |e| e.mean_abs_err));
         }
-        for j in ["j1", "j2", "j3", "j4"] {
-            figures.push(joint(j, |e| e.max_abs_err));
+        for j in (0..JOINTS).map(joint_key) {
+            figures.push(joint(&j, |e| e.max_abs_err));
         }
         let flips: u64 = summary.joints.values().map(|e| e.sign_flips).sum();
         figures.push(flips.to_string());
@@ -204,8 +208,8 @@ impl SweepRow {
                 .map(|f| number(f.mean_image_vs_fk_m))
                 .unwrap_or_default(),
         );
-        for j in ["j1", "j2", "j3", "j4"] {
-            let e = summary.joints.get(j).filter(|e| e.sigma_frames > 0);
+        for j in (0..JOINTS).map(joint_key) {
+            let e = summary.joints.get(&j).filter(|e| e.sigma_frames > 0);
             figures.push(e.map(|e| e.sigma_frames.to_string()).unwrap_or_default());
             figures.push(e.map(|e| number(e.within_1_sigma)).unwrap_or_default());
             figures.push(e.map(|e| number(e.within_2_sigma)).unwrap_or_default());
@@ -643,7 +647,8 @@ fn calibration_table(rows: &[SweepRow]) -> String {
          scenarios in band, 1 / 2 sigma |\n| --- | --- | --- | --- | --- | --- | --- | --- |\n"
     );
     let first = FIGURES.len();
-    for (j, joint) in ["j1", "j2", "j3", "j4"].iter().enumerate() {
+    for j in 0..JOINTS {
+        let joint = joint_key(j);
         let cell = |r: &SweepRow, k: usize| -> Option<f64> {
             r.figures.get(first + 3 * j + k)?.parse::<f64>().ok()
         };
