@@ -302,14 +302,22 @@ fn run(options: RunOptions) -> Result<(), String> {
     for (joint, e) in &summary.joints {
         println!(
             "  {joint} vision vs truth: mean {:.4} rad, rms {:.4}, max {:.4}, sign flips {} ({} frames), \
-             within 1 / 2 sigma {:.2} / {:.2}",
+             within 1 / 2 sigma {:.2} / {:.2}{}",
             e.mean_abs_err,
             e.rms_err,
             e.max_abs_err,
             e.sign_flips,
             e.frames,
             e.within_1_sigma,
-            e.within_2_sigma
+            e.within_2_sigma,
+            e.calibrated.as_ref().map_or_else(String::new, |c| format!(
+                " (a calibrated sigma on its {} independent errors: {:.2} - {:.2} / {:.2} - {:.2})",
+                c.independent_errors,
+                c.within_1_sigma[0],
+                c.within_1_sigma[1],
+                c.within_2_sigma[0],
+                c.within_2_sigma[1]
+            ))
         );
         if e.hidden_frames > 0 {
             println!(

@@ -47,6 +47,23 @@ fn meets_the_vision_bar(robot: RobotDescription, name: &str, joints: usize) {
             "{joint}: max error {} rad",
             e.max_abs_err
         );
+        // The shares within one and two sigma lie where a calibrated sigma's could on this
+        // run's independent errors (a sigma a tenth of the error's size falls below).
+        let c = e.calibrated.as_ref().expect("a calibrated sigma's range");
+        assert!(
+            (1..=e.sigma_frames).contains(&c.independent_errors),
+            "{joint}: {c:?}"
+        );
+        for (share, [lo, hi]) in [
+            (e.within_1_sigma, c.within_1_sigma),
+            (e.within_2_sigma, c.within_2_sigma),
+        ] {
+            assert!(
+                lo <= share && share <= hi,
+                "{joint}: {share} within sigma, a calibrated sigma {lo} - {hi} on {} errors",
+                c.independent_errors
+            );
+        }
     }
     // The sigma is of the error's size. 8 s hold only about six independent errors per joint
     // (scripts/sigma-judge), so a calibrated sigma's median |error| / sigma lies within 0.15 - 1.6

@@ -2,6 +2,7 @@
 
 use std::path::Path;
 
+use super::calibration::CalibratedRange;
 use super::error::ReportError;
 use super::summary::Summary;
 
@@ -20,12 +21,12 @@ pub fn write_summary_markdown(path: &Path, summary: &Summary) -> Result<(), Repo
     );
     if !summary.joints.is_empty() {
         md.push_str(
-            "| joint | mean abs err (rad) | RMS (rad) | max abs (rad) | sign flips | frames | a marker hidden: frames, mean, max (rad) | within 1 / 2 sigma |\n",
+            "| joint | mean abs err (rad) | RMS (rad) | max abs (rad) | sign flips | frames | a marker hidden: frames, mean, max (rad) | within 1 / 2 sigma | independent errors: a calibrated sigma's 95 % range, 1 / 2 |\n",
         );
-        md.push_str("| --- | --- | --- | --- | --- | --- | --- | --- |\n");
+        md.push_str("| --- | --- | --- | --- | --- | --- | --- | --- | --- |\n");
         for (joint, e) in &summary.joints {
             md.push_str(&format!(
-                "| {joint} | {:.4} | {:.4} | {:.4} | {} | {} | {}, {:.4}, {:.4} | {:.2} / {:.2} |\n",
+                "| {joint} | {:.4} | {:.4} | {:.4} | {} | {} | {}, {:.4}, {:.4} | {:.2} / {:.2} | {} |\n",
                 e.mean_abs_err,
                 e.rms_err,
                 e.max_abs_err,
@@ -35,7 +36,8 @@ pub fn write_summary_markdown(path: &Path, summary: &Summary) -> Result<(), Repo
                 e.hidden_mean_abs_err,
                 e.hidden_max_abs_err,
                 e.within_1_sigma,
-                e.within_2_sigma
+                e.within_2_sigma,
+                calibrated_cell(e.calibrated.as_ref())
             ));
         }
         md.push('\n');
@@ -118,4 +120,21 @@ pub fn write_summary_markdown(path: &Path, summary: &Summary) -> Result<(), Repo
         file: path.to_path_buf(),
         source,
     })
+}
+
+/// "N: lo - hi / lo - hi", a calibrated sigma's ranges on a run's N independent errors.
+fn calibrated_cell(c: Option<&CalibratedRange>) -> String {
+    c.map_or_else(
+        || "-".to_string(),
+        |c| {
+            format!(
+                "{}: {:.2} - {:.2} / {:.2} - {:.2}",
+                c.independent_errors,
+                c.within_1_sigma[0],
+                c.within_1_sigma[1],
+                c.within_2_sigma[0],
+                c.within_2_sigma[1]
+            )
+        },
+    )
 }

@@ -1,6 +1,7 @@
 //! Reports of a run: its record ([`RecordRow`]), its figures ([`stats`]), the summary (JSON and
 //! markdown), the time series (CSV) and plots (PNG). Below the sim: nothing here knows Bevy.
 
+pub mod calibration;
 pub mod record;
 pub mod stats;
 pub mod summary;

@@ -6,6 +6,7 @@ use std::collections::BTreeMap;
 use nalgebra::{Point3, Vector3};
 use serde::Serialize;
 
+use super::calibration::{CalibratedRange, calibrated_range};
 use super::record::RecordRow;
 use crate::estimate::{Visibility, end_effector_from_images};
 use crate::robot::{Kinematics, REACH_TOLERANCE_M, Reach, RobotDescription};
@@ -49,6 +50,9 @@ pub struct EstimateError {
     pub within_1_sigma: f64,
     /// The same within two sigma (0.95 for a calibrated, Gaussian one).
     pub within_2_sigma: f64,
+    /// What a calibrated sigma would score on this run's independent errors: the two shares
+    /// above rest on few where poses are held (none without a sigma).
+    pub calibrated: Option<CalibratedRange>,
 }
 
 /// How often one marker was missed by one camera.
@@ -363,11 +367,11 @@ pub fn estimate_errors(estimated: &[bool], rows: &[RecordRow]) -> BTreeMap<Strin
                 .filter_map(|r| {
                     let e = r.estimate.as_ref()?;
                     let s = e.sigma[i].filter(|s| *s > 0.0)?;
-                    Some((e.q[i] - r.truth[i]).abs() / s)
+                    Some((e.q[i] - r.truth[i]) / s)
                 })
                 .collect();
             let within =
-                |k: f64| z.iter().filter(|z| **z <= k).count() as f64 / z.len().max(1) as f64;
+                |k: f64| z.iter().filter(|z| z.abs() <= k).count() as f64 / z.len().max(1) as f64;
             Some((
                 joint_key(i),
                 EstimateError {
@@ -386,6 +390,7 @@ pub fn estimate_errors(estimated: &[bool], rows: &[RecordRow]) -> BTreeMap<Strin
                     sigma_frames: z.len() as u64,
                     within_1_sigma: within(1.0),
                     within_2_sigma: within(2.0),
+                    calibrated: calibrated_range(&z),
                 },
             ))
         })
