@@ -137,16 +137,24 @@ pub const CALIBRATION: &[&str] = &[
     "j1_sigma_frames",
     "j1_within_1_sigma",
     "j1_within_2_sigma",
+    "j1_as_calibrated",
     "j2_sigma_frames",
     "j2_within_1_sigma",
     "j2_within_2_sigma",
+    "j2_as_calibrated",
     "j3_sigma_frames",
     "j3_within_1_sigma",
     "j3_within_2_sigma",
+    "j3_as_calibrated",
     "j4_sigma_frames",
     "j4_within_1_sigma",
     "j4_within_2_sigma",
+    "j4_as_calibrated",
 ];
+
+/// Cells per joint in [`CALIBRATION`]: frames with a sigma, the shares within one and two sigma,
+/// and whether both lie within a calibrated sigma's 95 % range on the run's independent errors.
+const CALIBRATION_CELLS: usize = 4;
 
 /// The bands of a calibrated sigma's shares within one and two sigma that `sweep.md` counts
 /// scenarios in (a Gaussian one gives 0.68 and 0.95).
@@ -213,6 +221,20 @@ impl SweepRow {
             figures.push(e.map(|e| e.sigma_frames.to_string()).unwrap_or_default());
             figures.push(e.map(|e| number(e.within_1_sigma)).unwrap_or_default());
             figures.push(e.map(|e| number(e.within_2_sigma)).unwrap_or_default());
+            // 1 where both shares lie within a calibrated sigma's range on the run's errors.
+            let calibrated = e.and_then(|e| {
+                let c = e.calibrated.as_ref()?;
+                let inside = |s: f64, [lo, hi]: [f64; 2]| lo <= s && s <= hi;
+                Some(
+                    inside(e.within_1_sigma, c.within_1_sigma)
+                        && inside(e.within_2_sigma, c.within_2_sigma),
+                )
+            });
+            figures.push(
+                calibrated
+                    .map(|c| u8::from(c).to_string())
+                    .unwrap_or_default(),
+            );
         }
         Self {
             index,
@@ -642,20 +664,33 @@ fn calibration_table(rows: &[SweepRow]) -> String {
         "\n## The estimate's sigma\n\nPer joint, the share of frames whose error is within one and within two of the \
          estimate's own sigma (a calibrated, Gaussian sigma gives 0.68 and 0.95): over all the \
          scenarios' frames together, then per scenario (median, least and most, and how many lie \
-         within {lo1} - {hi1} and {lo2} - {hi2}).\n\n| joint | scenarios | frames | within 1 sigma | within 2 sigma | \
+         within {lo1} - {hi1} and {lo2} - {hi2}, and how many have both shares within the 95 % range \
+         a calibrated sigma gives on that scenario's independent errors: `summary.json`'s \
+         `joints.jN.calibrated`).\n\n| joint | scenarios | frames | within 1 sigma | within 2 sigma | \
          per scenario, within 1: median (least - most) | within 2: median (least - most) | \
-         scenarios in band, 1 / 2 sigma |\n| --- | --- | --- | --- | --- | --- | --- | --- |\n"
+         scenarios in band, 1 / 2 sigma | scenarios as a calibrated sigma's |\n\
+         | --- | --- | --- | --- | --- | --- | --- | --- | --- |\n"
     );
     let first = FIGURES.len();
     for j in 0..JOINTS {
         let joint = joint_key(j);
         let cell = |r: &SweepRow, k: usize| -> Option<f64> {
-            r.figures.get(first + 3 * j + k)?.parse::<f64>().ok()
+            r.figures
+                .get(first + CALIBRATION_CELLS * j + k)?
+                .parse::<f64>()
+                .ok()
         };
-        let runs: Vec<[f64; 3]> = rows
+        let runs: Vec<[f64; 4]> = rows
             .iter()
-            .filter_map(|r| Some([cell(r, 0)?, cell(r, 1)?, cell(r, 2)?]))
-            .filter(|[n, w1, w2]| *n > 0.0 && w1.is_finite() && w2.is_finite())
+            .filter_map(|r| {
+                Some([
+                    cell(r, 0)?,
+                    cell(r, 1)?,
+                    cell(r, 2)?,
+                    cell(r, 3).unwrap_or(f64::NAN),
+                ])
+            })
+            .filter(|[n, w1, w2, _]| *n > 0.0 && w1.is_finite() && w2.is_finite())
             .collect();
         if runs.is_empty() {
             continue;
@@ -676,7 +711,7 @@ fn calibration_table(rows: &[SweepRow]) -> String {
             runs.iter().filter(|r| (lo..=hi).contains(&r[k])).count()
         };
         md.push_str(&format!(
-            "| {joint} | {} | {frames} | {:.3} | {:.3} | {} | {} | {} / {} |\n",
+            "| {joint} | {} | {frames} | {:.3} | {:.3} | {} | {} | {} / {} | {} |\n",
             runs.len(),
             pooled(1),
             pooled(2),
@@ -684,6 +719,7 @@ fn calibration_table(rows: &[SweepRow]) -> String {
             spread(2),
             in_band(1, (lo1, hi1)),
             in_band(2, (lo2, hi2)),
+            runs.iter().filter(|r| r[3] == 1.0).count(),
         ));
     }
     md
@@ -747,7 +783,7 @@ mod tests {
     #[test]
     fn the_sigma_table_pools_the_frames_and_counts_the_scenarios_in_band() {
         // Two scenarios estimating j1 (100 frames at 0.7 / 0.96, 300 at 0.5 / 0.9), one without.
-        let row = |index: usize, j1: [&str; 3]| {
+        let row = |index: usize, j1: [&str; 4]| {
             let mut figures = vec![String::new(); FIGURES.len() + CALIBRATION.len()];
             for (k, v) in j1.iter().enumerate() {
                 figures[FIGURES.len() + k] = v.to_string();
@@ -760,16 +796,16 @@ mod tests {
             }
         };
         let rows = [
-            row(0, ["100", "0.7", "0.96"]),
-            row(1, ["300", "0.5", "0.9"]),
-            row(2, ["", "", ""]),
+            row(0, ["100", "0.7", "0.96", "1"]),
+            row(1, ["300", "0.5", "0.9", "0"]),
+            row(2, ["", "", "", ""]),
         ];
         let md = calibration_table(&rows);
         // Pooled: (100 * 0.7 + 300 * 0.5) / 400 = 0.55 and (96 + 270) / 400 = 0.915; one scenario
-        // in the one-sigma band, both in the two-sigma band (its ends count).
+        // in the one-sigma band, both in the two-sigma band (its ends count); one as calibrated.
         assert!(
             md.contains(
-                "| j1 | 2 | 400 | 0.550 | 0.915 | 0.60 (0.50 - 0.70) | 0.93 (0.90 - 0.96) | 1 / 2 |"
+                "| j1 | 2 | 400 | 0.550 | 0.915 | 0.60 (0.50 - 0.70) | 0.93 (0.90 - 0.96) | 1 / 2 | 1 |"
             ),
             "{md}"
         );
