@@ -128,6 +128,12 @@ pub const RATE_SIGMA: f64 = 0.06;
 /// sigma: the spread of the centres of whole markers about their spheres' image centres.
 pub const PIXEL_SIGMA_PX: f64 = 0.082;
 
+/// The standard deviation (rad) of a joint's move between two estimates that the prediction
+/// (the last estimate moved on at the last measured rate) misses, for the reported sigma: where
+/// the images hardly see a joint (joint1 with the arm straight up), its sigma grows by this each
+/// frame rather than taking the prediction as known.
+pub const MOTION_SIGMA_RAD: f64 = 0.02;
+
 /// The standard deviation (rad) of a held joint (one not estimated) about where it is held, with
 /// its axis horizontal: its motor holds it against gravity only so well (joint2, held at 0 in
 /// vision2 and ik-follow, is off by 0.0003 rad in the median). See [`held_sigma`].
@@ -224,6 +230,9 @@ pub struct JointEstimator {
     /// Per joint, its change per frame between the last two estimates that both measured it to
     /// [`RATE_SIGMA`], for a constant-rate prediction; 0 until there are such.
     rate: Vec<f64>,
+    /// Per joint, the variance of the last estimate (rad^2): its sigma squared, 0 at the known
+    /// start, growing by [`MOTION_SIGMA_RAD`] squared a frame while it has none.
+    variance: Vec<f64>,
 }
 
 impl JointEstimator {
@@ -241,6 +250,7 @@ impl JointEstimator {
             previous: config.held.clone(),
             previous_spread: vec![None; config.held.len()],
             rate: vec![0.0; config.held.len()],
+            variance: vec![0.0; config.held.len()],
             kinematics,
             cameras,
             config,
@@ -286,6 +296,11 @@ impl JointEstimator {
             .zip(&self.rate)
             .zip(&self.limits)
             .map(|((p, r), &(lo, hi))| (p + r).clamp(lo, hi))
+            .collect();
+        let prediction_variance: Vec<f64> = self
+            .variance
+            .iter()
+            .map(|v| v + MOTION_SIGMA_RAD.powi(2))
             .collect();
         let predicted = self.predict(&start);
         // Detections, judged against the areas predicted at that start.
@@ -392,7 +407,7 @@ impl JointEstimator {
             spread,
             sigma,
             residual_px,
-        } = self.fit(&observations, &start);
+        } = self.fit(&observations, &start, &prediction_variance);
         // The rate of a joint from this estimate and the one before, where both measured it well:
         // one the images hardly see (joint1 with the arm straight up, a joint whose markers are
         // hidden) would carry its error on as a rate, doubling it in the next frame.
@@ -404,6 +419,11 @@ impl JointEstimator {
         }
         self.previous = q.clone();
         self.previous_spread = spread;
+        self.variance = sigma
+            .iter()
+            .zip(&prediction_variance)
+            .map(|(s, p)| s.map_or(*p, |s| s * s).min(std::f64::consts::PI.powi(2)))
+            .collect();
         let triangulated = self.triangulate(&detections, &rims, &q);
         JointEstimate {
             q,
@@ -416,7 +436,7 @@ impl JointEstimator {
     }
 
     /// Levenberg-Marquardt over the estimated joints.
-    fn fit(&self, observations: &[Observation], start: &[f64]) -> Fit {
+    fn fit(&self, observations: &[Observation], start: &[f64], prediction_variance: &[f64]) -> Fit {
         let free: Vec<usize> = (0..start.len())
             .filter(|&i| self.config.estimated[i])
             .collect();
@@ -549,7 +569,15 @@ impl JointEstimator {
         // are held (HELD_SIGMA_RAD: they sag under gravity) moves the fitted ones by.
         let mut sigma = vec![None; start.len()];
         if let Some(inv) = &inverse {
-            let mut covariance = inv * PIXEL_SIGMA_PX.powi(2);
+            // A sandwich: the image residuals at PIXEL_SIGMA_PX, the pull's rows at the
+            // prediction's own variance (the last estimate's, plus a frame's unforeseen move).
+            let image = jacobian.rows(0, image_residuals);
+            let mut meat = image.transpose() * image * PIXEL_SIGMA_PX.powi(2);
+            let w = self.config.prior_weight;
+            for (k, &i) in free.iter().enumerate() {
+                meat[(k, k)] += w * w * prediction_variance[i];
+            }
+            let mut covariance = inv * meat * inv;
             let held: Vec<usize> = (0..start.len())
                 .filter(|&i| !self.config.estimated[i])
                 .collect();
@@ -857,6 +885,39 @@ mod tests {
     }
 
     #[test]
+    fn the_sigma_of_a_joint_the_images_cannot_see_grows_with_its_unforeseen_moves() {
+        // Straight up, no image shows joint1. It wanders off its known start by MOTION_SIGMA_RAD a
+        // frame at random: its estimate stays at the prediction, and its sigma, grown by the
+        // same each frame, covers the error as a standard deviation should.
+        let mut rng = Xorshift::new(11);
+        let (mut within, mut within2, trials) = (0usize, 0usize, 300);
+        for _ in 0..trials {
+            let (mut est, k, cameras, radii) = estimator([true; 4]);
+            let mut truth = [0.0; 4];
+            let mut z = 0.0;
+            for frame in 1..=8 {
+                truth[0] += MOTION_SIGMA_RAD * normal(&mut rng);
+                let e = est.estimate(&ideal_blobs(&k, &cameras, &radii, &truth), &[]);
+                let sigma = e.sigma[0].unwrap();
+                let grown = MOTION_SIGMA_RAD * (frame as f64).sqrt();
+                assert!(
+                    (sigma / grown - 1.0).abs() < 0.05,
+                    "frame {frame}: {sigma} rad"
+                );
+                z = (e.q[0] - truth[0]).abs() / sigma;
+            }
+            within += usize::from(z <= 1.0);
+            within2 += usize::from(z <= 2.0);
+        }
+        let (w1, w2) = (
+            within as f64 / trials as f64,
+            within2 as f64 / trials as f64,
+        );
+        assert!((0.6..=0.76).contains(&w1), "{w1} within one sigma");
+        assert!((0.92..=0.98).contains(&w2), "{w2} within two");
+    }
+
+    #[test]
     fn a_joint_the_images_hardly_see_is_not_carried_on_at_its_error_rate() {
         // Nearly straight up, joint1 hardly moves any marker's image: a twentieth of a pixel of
         // bias in one frame moves its estimate, which the next frame (exact blobs) must not take
@@ -868,10 +929,13 @@ mod tests {
         blobs[1][2].centroid.x += 0.05;
         let first = est.estimate(&blobs, &[]);
         let e1 = first.q[0] - q[0];
+        // Its sigma is the prediction's (the known start and a frame's unforeseen move), not
+        // the images', which measure joints 3 and 4 more than ten times as closely.
+        let sigma = |j: usize| first.sigma[j].unwrap();
         assert!(
-            first.sigma[0].is_some_and(|s| s > RATE_SIGMA),
+            sigma(0) > 0.9 * MOTION_SIGMA_RAD && sigma(0) > 10.0 * sigma(2).max(sigma(3)),
             "joint1 is not measured there: {:?}",
-            first.sigma[0]
+            first.sigma
         );
         assert!(e1.abs() > 0.01, "the bias moves joint1: {e1}");
         let second = est.estimate(&ideal_blobs(&k, &cameras, &radii, &q), &[]);
