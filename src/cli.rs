@@ -311,12 +311,8 @@ fn run(options: RunOptions) -> Result<(), String> {
             e.within_1_sigma,
             e.within_2_sigma,
             e.calibrated.as_ref().map_or_else(String::new, |c| format!(
-                " (a calibrated sigma on its {} independent errors: {:.2} - {:.2} / {:.2} - {:.2})",
-                c.independent_errors,
-                c.within_1_sigma[0],
-                c.within_1_sigma[1],
-                c.within_2_sigma[0],
-                c.within_2_sigma[1]
+                " (independent errors and a calibrated sigma's range, {})",
+                c.describe(e.within_1_sigma, e.within_2_sigma)
             ))
         );
         if e.hidden_frames > 0 {

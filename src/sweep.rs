@@ -224,11 +224,7 @@ impl SweepRow {
             // 1 where both shares lie within a calibrated sigma's range on the run's errors.
             let calibrated = e.and_then(|e| {
                 let c = e.calibrated.as_ref()?;
-                let inside = |s: f64, [lo, hi]: [f64; 2]| lo <= s && s <= hi;
-                Some(
-                    inside(e.within_1_sigma, c.within_1_sigma)
-                        && inside(e.within_2_sigma, c.within_2_sigma),
-                )
+                Some(c.outside(e.within_1_sigma, e.within_2_sigma).is_empty())
             });
             figures.push(
                 calibrated

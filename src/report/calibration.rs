@@ -28,6 +28,43 @@ pub struct CalibratedRange {
     pub within_2_sigma: [f64; 2],
 }
 
+impl CalibratedRange {
+    /// Where a run's shares within one and two sigma fall outside this range, in words
+    /// ("within 1 sigma above", ...); empty where both lie inside it, as a calibrated sigma's could.
+    pub fn outside(&self, within_1_sigma: f64, within_2_sigma: f64) -> Vec<String> {
+        [
+            (1, within_1_sigma, self.within_1_sigma),
+            (2, within_2_sigma, self.within_2_sigma),
+        ]
+        .into_iter()
+        .filter_map(|(k, share, [lo, hi])| {
+            (share < lo)
+                .then_some("below")
+                .or((share > hi).then_some("above"))
+                .map(|side| format!("within {k} sigma {side}"))
+        })
+        .collect()
+    }
+
+    /// "N: lo - hi / lo - hi" (the independent errors, the ranges within one and two sigma),
+    /// then which of the run's shares fall outside them, if any.
+    pub fn describe(&self, within_1_sigma: f64, within_2_sigma: f64) -> String {
+        let outside = self.outside(within_1_sigma, within_2_sigma);
+        format!(
+            "{}: {:.2} - {:.2} / {:.2} - {:.2}{}",
+            self.independent_errors,
+            self.within_1_sigma[0],
+            self.within_1_sigma[1],
+            self.within_2_sigma[0],
+            self.within_2_sigma[1],
+            match outside.is_empty() {
+                true => String::new(),
+                false => format!("; {} it", outside.join(", ")),
+            }
+        )
+    }
+}
+
 /// The held stretches of `z` as (start, end) frame ranges.
 fn held_stretches(z: &[f64]) -> Vec<(usize, usize)> {
     let mut stretches = Vec::new();
@@ -197,6 +234,29 @@ mod tests {
         let r = calibrated_range(&z).unwrap();
         assert!((40..=400).contains(&r.independent_errors), "{r:?}");
         assert!(r.within_1_sigma[1] - r.within_1_sigma[0] > 0.1, "{r:?}");
+    }
+
+    #[test]
+    fn shares_outside_the_range_are_named() {
+        let r = CalibratedRange {
+            independent_errors: 7,
+            within_1_sigma: [0.2, 1.0],
+            within_2_sigma: [0.65, 1.0],
+        };
+        assert!(r.outside(0.48, 0.65).is_empty());
+        assert_eq!(
+            r.outside(0.1, 0.6),
+            ["within 1 sigma below", "within 2 sigma below"]
+        );
+        let r = CalibratedRange {
+            within_1_sigma: [0.65, 0.72],
+            ..r
+        };
+        assert_eq!(r.outside(0.753, 0.97), ["within 1 sigma above"]);
+        assert_eq!(
+            r.describe(0.753, 0.97),
+            "7: 0.65 - 0.72 / 0.65 - 1.00; within 1 sigma above it"
+        );
     }
 
     #[test]

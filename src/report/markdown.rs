@@ -2,8 +2,8 @@
 
 use std::path::Path;
 
-use super::calibration::CalibratedRange;
 use super::error::ReportError;
+use super::stats::EstimateError;
 use super::summary::Summary;
 
 /// Writes `summary.md`: the run and, per estimated joint, vision's error, as a table.
@@ -37,7 +37,7 @@ pub fn write_summary_markdown(path: &Path, summary: &Summary) -> Result<(), Repo
                 e.hidden_max_abs_err,
                 e.within_1_sigma,
                 e.within_2_sigma,
-                calibrated_cell(e.calibrated.as_ref())
+                calibrated_cell(e)
             ));
         }
         md.push('\n');
@@ -122,19 +122,10 @@ pub fn write_summary_markdown(path: &Path, summary: &Summary) -> Result<(), Repo
     })
 }
 
-/// "N: lo - hi / lo - hi", a calibrated sigma's ranges on a run's N independent errors.
-fn calibrated_cell(c: Option<&CalibratedRange>) -> String {
-    c.map_or_else(
+/// The independent errors, a calibrated sigma's ranges on them, and which shares fall outside.
+fn calibrated_cell(e: &EstimateError) -> String {
+    e.calibrated.as_ref().map_or_else(
         || "-".to_string(),
-        |c| {
-            format!(
-                "{}: {:.2} - {:.2} / {:.2} - {:.2}",
-                c.independent_errors,
-                c.within_1_sigma[0],
-                c.within_1_sigma[1],
-                c.within_2_sigma[0],
-                c.within_2_sigma[1]
-            )
-        },
+        |c| c.describe(e.within_1_sigma, e.within_2_sigma),
     )
 }
