@@ -131,30 +131,25 @@ pub const FIGURES: &[&str] = &[
 /// How many joints `sweep.csv` has columns for (`j1` - `j4`).
 const JOINTS: usize = 4;
 
-/// The columns of `sweep.csv` after [`FIGURES`]: per joint, how its estimate's sigma covers its
-/// error (the frames with a sigma, and the shares of them within one and two sigma).
+/// The columns of `sweep.csv` after [`FIGURES`], each joint's (`j1_sigma_frames`, ...) in turn:
+/// how its estimate's sigma covers its error (the frames with a sigma, the shares of them within
+/// one and two sigma, and 1 where both lie within a calibrated sigma's 95 % range on the run's
+/// independent errors).
 pub const CALIBRATION: &[&str] = &[
-    "j1_sigma_frames",
-    "j1_within_1_sigma",
-    "j1_within_2_sigma",
-    "j1_as_calibrated",
-    "j2_sigma_frames",
-    "j2_within_1_sigma",
-    "j2_within_2_sigma",
-    "j2_as_calibrated",
-    "j3_sigma_frames",
-    "j3_within_1_sigma",
-    "j3_within_2_sigma",
-    "j3_as_calibrated",
-    "j4_sigma_frames",
-    "j4_within_1_sigma",
-    "j4_within_2_sigma",
-    "j4_as_calibrated",
+    "sigma_frames",
+    "within_1_sigma",
+    "within_2_sigma",
+    "as_calibrated",
 ];
 
-/// Cells per joint in [`CALIBRATION`]: frames with a sigma, the shares within one and two sigma,
-/// and whether both lie within a calibrated sigma's 95 % range on the run's independent errors.
-const CALIBRATION_CELLS: usize = 4;
+/// The names of the [`CALIBRATION`] columns of every joint, in order.
+fn calibration_columns() -> impl Iterator<Item = String> {
+    (0..JOINTS).flat_map(|j| {
+        CALIBRATION
+            .iter()
+            .map(move |c| format!("{}_{c}", joint_key(j)))
+    })
+}
 
 /// The bands of a calibrated sigma's shares within one and two sigma that `sweep.md` counts
 /// scenarios in (a Gaussian one gives 0.68 and 0.95).
@@ -170,7 +165,7 @@ pub struct SweepRow {
     pub scenario: String,
     /// What kind it is: `joints`, `poses`, `follow` or `follow-all4`.
     pub kind: String,
-    /// One cell per [`FIGURES`] entry, then one per [`CALIBRATION`] entry.
+    /// One cell per [`FIGURES`] entry, then per joint one per [`CALIBRATION`] entry.
     pub figures: Vec<String>,
 }
 
@@ -256,8 +251,8 @@ fn header() -> Vec<String> {
     ["index", "scenario", "kind"]
         .iter()
         .chain(FIGURES)
-        .chain(CALIBRATION)
         .map(|s| s.to_string())
+        .chain(calibration_columns())
         .collect()
 }
 
@@ -546,7 +541,7 @@ pub fn read_csv(path: &Path) -> Result<Vec<SweepRow>, SweepError> {
             let cells: Vec<&str> = line.split(',').collect();
             let index = cells.first().and_then(|c| c.parse::<usize>().ok());
             match index {
-                Some(index) if cells.len() == 3 + FIGURES.len() + CALIBRATION.len() => {
+                Some(index) if cells.len() == 3 + FIGURES.len() + JOINTS * CALIBRATION.len() => {
                     Ok(SweepRow {
                         index,
                         scenario: cells[1].into(),
@@ -672,7 +667,7 @@ fn calibration_table(rows: &[SweepRow]) -> String {
         let joint = joint_key(j);
         let cell = |r: &SweepRow, k: usize| -> Option<f64> {
             r.figures
-                .get(first + CALIBRATION_CELLS * j + k)?
+                .get(first + CALIBRATION.len() * j + k)?
                 .parse::<f64>()
                 .ok()
         };
@@ -780,7 +775,7 @@ mod tests {
     fn the_sigma_table_pools_the_frames_and_counts_the_scenarios_in_band() {
         // Two scenarios estimating j1 (100 frames at 0.7 / 0.96, 300 at 0.5 / 0.9), one without.
         let row = |index: usize, j1: [&str; 4]| {
-            let mut figures = vec![String::new(); FIGURES.len() + CALIBRATION.len()];
+            let mut figures = vec![String::new(); FIGURES.len() + JOINTS * CALIBRATION.len()];
             for (k, v) in j1.iter().enumerate() {
                 figures[FIGURES.len() + k] = v.to_string();
             }
