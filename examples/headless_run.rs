@@ -1,15 +1,35 @@
-//! A scenario run from code: ten sim seconds of `vision1`, headless, then its summary read back.
+//! A scenario from code: five sim seconds of `vision1` stepped frame pair by frame pair with the
+//! stepping API (what `armsight run` and the Python package wrap), then the same scenario run to
+//! its reports as `armsight run` runs it, and its summary read back.
 //!
 //! ```sh
 //! cargo run --release --example headless_run
 //! ```
-//!
-//! `headless::run` does what `armsight run` does: it renders both cameras, runs every stage, and
-//! writes `timeseries.csv`, `summary.json`, `summary.md` and `plots/` into the folder.
 
-use armsight::headless::{RunOptions, run};
+use armsight::headless::{RunOptions, SimOptions, Stepper, run};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
+    // Step by step: the newest pair's estimate against the truth recorded at its instant.
+    let mut sim = Stepper::new(&SimOptions::new("vision1"))?;
+    let mut worst = 0.0_f64;
+    while sim.time() < 5.0 {
+        sim.step_frame()?;
+        let (time, estimate) = sim.estimate().expect("a pair was just estimated");
+        let truth = &sim
+            .row_at(time)
+            .expect("the row of the pair's instant")
+            .truth;
+        for j in 1..4 {
+            worst = worst.max((estimate.q[j] - truth[j]).abs());
+        }
+    }
+    println!(
+        "stepped: {} frame pairs in {:.1} sim s, worst joint error {worst:.4} rad",
+        sim.frames_processed(),
+        sim.time()
+    );
+
+    // To the end, with the reports: what `armsight run vision1 --duration 10` does.
     let out = std::env::temp_dir().join("armsight-headless-run");
     let summary = run(&RunOptions {
         scenario: "vision1".into(),

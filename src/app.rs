@@ -18,6 +18,7 @@ use crate::sim::model::{ActiveScenario, RobotModel};
 use crate::sim::perception::PerceptionPlugin;
 use crate::sim::physics::PhysicsPlugin;
 use crate::sim::record::RecordPlugin;
+use crate::sim::restart::RestartPlugin;
 use crate::sim::timing::TimingPlugin;
 use crate::sim::visuals::SceneVisualsPlugin;
 use crate::vision::CameraSpec;
@@ -66,6 +67,7 @@ impl Plugin for ArmsightPlugin {
             .insert_resource(Time::<Fixed>::from_duration(Duration::from_secs_f64(dt)))
             .add_plugins((
                 PipelinePlugin,
+                RestartPlugin,
                 ArmPlugin,
                 DrivePlugin,
                 PhysicsPlugin { timestep: dt },

@@ -7,7 +7,7 @@ use clap::{Parser, Subcommand};
 
 use armsight::headless::{self, RunOptions};
 use armsight::report;
-use armsight::robot::{Kinematics, REACH_TOLERANCE_M, Reach};
+use armsight::robot::query;
 use armsight::scenario::{DEFAULT_SCENARIO, Scenario};
 use armsight::sweep::SweepOptions;
 
@@ -352,10 +352,6 @@ fn run(options: RunOptions) -> Result<(), String> {
     Ok(())
 }
 
-/// Largest coordinate or angle the command line takes (m or rad): beyond it no figure means much,
-/// and squares overflow.
-const LARGEST_INPUT: f64 = 1e6;
-
 fn sweep(options: SweepOptions) -> Result<(), String> {
     no_device_select();
     headless::stop_on_signals().map_err(|e| format!("cannot catch SIGINT and SIGTERM: {e}"))?;
@@ -382,46 +378,21 @@ fn sweep_merge(inputs: &[PathBuf], out: &std::path::Path) -> Result<(), String> 
 
 fn fk(q: &[f64], robot: Option<PathBuf>, world: bool, json: bool) -> Result<(), String> {
     let robot = headless::load_robot(robot.as_deref()).map_err(|e| e.to_string())?;
-    let k = Kinematics::new(&robot);
-    if q.len() != k.joint_count() {
-        return Err(format!(
-            "robot `{}` has {} joints ({}); got {} angles",
-            robot.name,
-            k.joint_count(),
-            robot.joint_names().join(", "),
-            q.len()
-        ));
-    }
-    if q.iter()
-        .any(|a| !(a.is_finite() && a.abs() <= LARGEST_INPUT))
-    {
-        return Err(format!(
-            "every angle must be a finite number of at most {LARGEST_INPUT} rad"
-        ));
-    }
-    let origin = match world {
-        true => nalgebra::Vector3::zeros(),
-        false => k.reference_origin(),
-    };
-    let ee = k.end_effector(q).coords - origin;
-    let markers: Vec<(String, [f64; 3])> = robot
-        .markers
-        .iter()
-        .zip(k.marker_centres(q))
-        .map(|(m, c)| (m.name.clone(), (c.coords - origin).into()))
-        .collect();
+    let answer = query::forward(&robot, q, world)?;
+    let ee = answer.end_effector;
     if json {
-        let markers: serde_json::Map<String, serde_json::Value> = markers
+        let markers: serde_json::Map<String, serde_json::Value> = answer
+            .markers
             .iter()
             .map(|(n, p)| (n.clone(), serde_json::json!(p)))
             .collect();
         println!(
             "{}",
-            serde_json::json!({ "end_effector": [ee.x, ee.y, ee.z], "markers": markers })
+            serde_json::json!({ "end_effector": ee, "markers": markers })
         );
     } else {
-        println!("end effector: {:.6} {:.6} {:.6}", ee.x, ee.y, ee.z);
-        for (name, p) in &markers {
+        println!("end effector: {:.6} {:.6} {:.6}", ee[0], ee[1], ee[2]);
+        for (name, p) in &answer.markers {
             println!("{name:>12}: {:.6} {:.6} {:.6}", p[0], p[1], p[2]);
         }
     }
@@ -436,51 +407,15 @@ fn ik(
     json: bool,
 ) -> Result<(), String> {
     let robot = headless::load_robot(robot.as_deref()).map_err(|e| e.to_string())?;
-    let k = Kinematics::new(&robot);
-    if target
-        .iter()
-        .any(|a| !(a.is_finite() && a.abs() <= LARGEST_INPUT))
-    {
-        return Err(format!(
-            "the target must be three finite numbers of at most {LARGEST_INPUT} m"
-        ));
-    }
-    let mut frozen = Vec::new();
-    for name in freeze {
-        let index = robot
-            .joint_index(name)
-            .or_else(|| {
-                name.strip_prefix('j')
-                    .and_then(|n| n.parse::<usize>().ok())
-                    .filter(|&n| n >= 1 && n <= robot.joints.len())
-                    .map(|n| n - 1)
-            })
-            .ok_or_else(|| {
-                format!(
-                    "--freeze {name}: no such joint (the joints are {}, or j1..j{})",
-                    robot.joint_names().join(", "),
-                    robot.joints.len()
-                )
-            })?;
-        frozen.push(index);
-    }
-    let origin = match world {
-        true => nalgebra::Vector3::zeros(),
-        false => k.reference_origin(),
-    };
-    let goal =
-        nalgebra::Point3::from(nalgebra::Vector3::new(target[0], target[1], target[2]) + origin);
-    let flags: Vec<bool> = (0..k.joint_count()).map(|i| frozen.contains(&i)).collect();
-    let solution = Reach::new(&k, &flags).closest(&goal, Some(&vec![0.0; k.joint_count()]));
-    let reachable = solution.residual <= REACH_TOLERANCE_M;
+    let solution = query::inverse(&robot, target, world, freeze)?;
     if json {
         println!(
             "{}",
             serde_json::json!({
                 "q": solution.q,
                 "converged": solution.converged,
-                "reachable": reachable,
-                "residual_m": solution.residual,
+                "reachable": solution.reachable,
+                "residual_m": solution.residual_m,
                 "iterations": solution.iterations,
             })
         );
@@ -489,9 +424,9 @@ fn ik(
         println!("q: {}", q.join(" "));
         println!(
             "converged: {} (residual {:.3e} m, {} iterations)",
-            solution.converged, solution.residual, solution.iterations
+            solution.converged, solution.residual_m, solution.iterations
         );
-        if !reachable {
+        if !solution.reachable {
             println!(
                 "the target is out of reach: this is the closest pose within the joint limits"
             );

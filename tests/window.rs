@@ -48,6 +48,7 @@ fn joints_set_by_hand_are_commanded_and_reached() {
     let goal = vec![0.8, -0.4, 0.3, 0.0];
     app.insert_resource(JointOverride {
         angles: goal.clone(),
+        rate: Some(MANUAL_RATE),
     });
     app.world_mut().resource_mut::<Pace>().speed = None;
     // Commands move towards the angles at the manual rate: 0.8 rad takes 0.8 s.

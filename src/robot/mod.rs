@@ -2,6 +2,7 @@
 
 pub mod description;
 pub mod kinematics;
+pub mod query;
 pub mod reach;
 pub mod trig;
 

@@ -6,6 +6,7 @@ use bevy_rapier3d::prelude::*;
 
 use super::frame::{robot_to_bevy_point, robot_to_bevy_transform};
 use super::model::{ActiveScenario, RobotModel};
+use super::restart::{Restart, RestartSet};
 use crate::scenario::TargetMotion;
 
 /// A link's rigid body; `index` is its place in the robot description's links.
@@ -64,7 +65,21 @@ pub struct ArmPlugin;
 
 impl Plugin for ArmPlugin {
     fn build(&self, app: &mut App) {
-        app.add_systems(Startup, spawn_arm.in_set(SpawnArm));
+        app.add_systems(Startup, spawn_arm.in_set(SpawnArm))
+            .add_systems(
+                Restart,
+                (
+                    despawn_scene.in_set(RestartSet::Clear),
+                    spawn_arm.in_set(SpawnArm).in_set(RestartSet::Spawn),
+                ),
+            );
+    }
+}
+
+/// Despawns the arm, the target and everything dressed on them (a restart respawns them).
+fn despawn_scene(mut commands: Commands, scene: Query<Entity, With<SceneEntity>>) {
+    for entity in &scene {
+        commands.entity(entity).despawn();
     }
 }
 

@@ -21,6 +21,7 @@ use bevy::render::{ExtractSchedule, MainWorld, RenderApp};
 
 use super::clock::SimClock;
 use super::frame::{robot_to_bevy_point, robot_to_bevy_vector};
+use super::restart::{Restart, RestartSet};
 use crate::PipelineStage;
 use crate::vision::{CameraCalibration, CameraSpec};
 
@@ -146,6 +147,21 @@ impl CaptureQueue {
         self.pipelines_idle >= 2
     }
 
+    /// The one rule for when sim time may advance: whether it must stay short of physics step
+    /// `step` ([`CaptureQueue::missing_by`] or [`CaptureQueue::warming_holds`]). Front ends
+    /// render without advancing sim time meanwhile.
+    pub fn holds(&self, clock: &SimClock, step: u64) -> bool {
+        self.missing_by(clock, step) || self.warming_holds(clock, step)
+    }
+
+    /// Whether cameras still warming up hold sim time short of `step`: it would reach the first
+    /// capture instant after the clock's.
+    pub fn warming_holds(&self, clock: &SimClock, step: u64) -> bool {
+        let next_capture =
+            clock.step + clock.steps_per_capture - clock.step % clock.steps_per_capture;
+        self.warming_up && step >= next_capture
+    }
+
     /// Whether a frame pair due at the Capture stage of physics step `step` (see
     /// [`SimClock::handover_step`]) has not come back yet.
     pub fn missing_by(&self, clock: &SimClock, step: u64) -> bool {
@@ -185,6 +201,7 @@ impl Plugin for CapturePlugin {
             })
             .init_resource::<CurrentFrames>()
             .add_systems(Startup, spawn_capture_cameras)
+            .add_systems(Restart, forget_frames.in_set(RestartSet::Clear))
             .add_systems(PostUpdate, request_capture)
             .add_systems(
                 FixedUpdate,
@@ -194,6 +211,12 @@ impl Plugin for CapturePlugin {
             render.add_systems(ExtractSchedule, report_pipelines);
         }
     }
+}
+
+/// Forgets the frames of the run before a restart (see [`CaptureQueue::forget`]).
+fn forget_frames(mut queue: ResMut<CaptureQueue>, mut current: ResMut<CurrentFrames>) {
+    queue.forget();
+    *current = CurrentFrames::default();
 }
 
 /// Tells the main world whether a render pipeline waits (for a shader still loading, say); an

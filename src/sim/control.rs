@@ -10,6 +10,7 @@ use super::clock::SimClock;
 use super::drive::JointOverride;
 use super::model::{ActiveScenario, RobotModel};
 use super::perception::{LatestEstimate, TargetTracking};
+use super::restart::{Restart, RestartSet};
 use crate::PipelineStage;
 use crate::control::{ControlStep, ControllerConfig, JacobianController, TargetAhead, Viewpoints};
 
@@ -33,6 +34,14 @@ pub struct ControlPlugin;
 impl Plugin for ControlPlugin {
     fn build(&self, app: &mut App) {
         app.add_systems(PostStartup, setup_control)
+            .add_systems(
+                Restart,
+                (
+                    (|mut commands: Commands| commands.remove_resource::<Control>())
+                        .in_set(RestartSet::Clear),
+                    setup_control.in_set(RestartSet::Setup),
+                ),
+            )
             .add_systems(FixedUpdate, control_joints.in_set(PipelineStage::Control));
     }
 }

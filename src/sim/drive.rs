@@ -7,6 +7,7 @@ use super::arm::{
 };
 use super::clock::SimClock;
 use super::model::{ActiveScenario, RobotModel};
+use super::restart::{Restart, RestartSet};
 use crate::PipelineStage;
 use crate::scenario::{Signal, TargetMotion};
 
@@ -20,17 +21,28 @@ impl Plugin for DrivePlugin {
             (advance_clock, (command_joints, move_target))
                 .chain()
                 .in_set(PipelineStage::Drive),
+        )
+        .add_systems(
+            Restart,
+            (|mut commands: Commands| {
+                commands.remove_resource::<JointOverride>();
+                commands.remove_resource::<TargetOverride>();
+            })
+            .in_set(RestartSet::Clear),
         );
     }
 }
 
-/// Joint angles set by hand (the window's sliders), in joint order: while present they command
-/// the joints, moving each towards its angle at [`MANUAL_RATE`], in place of the scenario or the
-/// controller. Vision goes on estimating from what the cameras see.
+/// Joint angles set by hand (the window's sliders, the stepper's commands), in joint order: while
+/// present they command the joints, moving each towards its angle at `rate`, in place of the
+/// scenario or the controller. Vision goes on estimating from what the cameras see.
 #[derive(Resource, Clone, Debug, PartialEq)]
 pub struct JointOverride {
     /// The angles asked for (rad), within the limits.
     pub angles: Vec<f64>,
+    /// The fastest a joint moves towards its angle (rad/s), at most its own speed limit; `None`:
+    /// at its speed limit.
+    pub rate: Option<f64>,
 }
 
 /// The fastest a joint moves towards an angle set by hand (rad/s): slow enough for the cameras to
@@ -62,7 +74,8 @@ pub fn command_joints(
         for (joint, mut command) in &mut joints {
             let description = &model.description.joints[joint.index];
             let goal = description.clamp(manual.angles.get(joint.index).copied().unwrap_or(0.0));
-            let most = MANUAL_RATE.min(description.velocity) * clock.dt;
+            let rate = manual.rate.unwrap_or(description.velocity);
+            let most = rate.min(description.velocity) * clock.dt;
             let angle = command.angle + (goal - command.angle).clamp(-most, most);
             *command = JointCommand {
                 rate: (angle - command.angle) / clock.dt,

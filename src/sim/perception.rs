@@ -6,6 +6,7 @@ use bevy::prelude::*;
 
 use super::capture::{CameraRig, CurrentFrames};
 use super::model::{ActiveScenario, RobotModel};
+use super::restart::{Restart, RestartSet};
 use super::timing::StageTimes;
 use crate::PipelineStage;
 use crate::estimate::target::{MarkerScene, TargetLocator, TargetObservation};
@@ -102,6 +103,13 @@ impl Plugin for PerceptionPlugin {
             .init_resource::<EstimatedPairs>()
             .add_systems(PostStartup, setup_perception)
             .add_systems(
+                Restart,
+                (
+                    forget_perception.in_set(RestartSet::Clear),
+                    setup_perception.in_set(RestartSet::Setup),
+                ),
+            )
+            .add_systems(
                 FixedUpdate,
                 (
                     segment_frames.in_set(PipelineStage::Segment),
@@ -123,6 +131,15 @@ pub fn estimator_config(model: &RobotModel, scenario: &ActiveScenario) -> Estima
         held: vec![0.0; model.description.joints.len()],
         prior_weight: PRIOR_WEIGHT,
     }
+}
+
+/// Drops what perception made of the run before a restart (its setup builds it anew).
+fn forget_perception(mut commands: Commands) {
+    commands.insert_resource(SegmentedFrames::default());
+    commands.insert_resource(EstimatedPairs::default());
+    commands.insert_resource(LatestEstimate::default());
+    commands.remove_resource::<TargetTracking>();
+    commands.remove_resource::<Perception>();
 }
 
 /// Builds the segmenter, the estimator and the target's locator and track for the scenario.

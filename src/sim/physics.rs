@@ -4,8 +4,10 @@ use bevy::prelude::*;
 use bevy_rapier3d::prelude::*;
 
 use super::arm::{JointCommand, JointState, RobotJoint};
+use super::clock::SimClock;
 use super::frame::robot_to_bevy_vector;
 use super::model::RobotModel;
+use super::restart::{Restart, RestartSet};
 use crate::PipelineStage;
 
 /// Standard gravity, in the robot frame (m/s^2).
@@ -37,6 +39,7 @@ impl Plugin for PhysicsPlugin {
             dt: self.timestep as f32,
             substeps: 1,
         })
+        .add_systems(Restart, timestep_of_clock.in_set(RestartSet::Clear))
         .configure_sets(
             FixedUpdate,
             (
@@ -54,6 +57,14 @@ impl Plugin for PhysicsPlugin {
                 .in_set(PipelineStage::Physics),
         );
     }
+}
+
+/// Steps rapier on the sim clock's timestep (a restart may bring another scenario's).
+fn timestep_of_clock(clock: Res<SimClock>, mut mode: ResMut<TimestepMode>) {
+    *mode = TimestepMode::Fixed {
+        dt: clock.dt as f32,
+        substeps: 1,
+    };
 }
 
 /// Sets each joint motor's target angle and rate from its command.

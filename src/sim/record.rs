@@ -9,6 +9,7 @@ use super::control::Control;
 use super::frame::bevy_to_robot_point;
 use super::model::RobotModel;
 use super::perception::EstimatedPairs;
+use super::restart::{Restart, RestartSet};
 use crate::PipelineStage;
 use crate::estimate::JointEstimate;
 use crate::estimate::target::TargetObservation;
@@ -74,16 +75,26 @@ pub struct RecordPlugin;
 
 impl Plugin for RecordPlugin {
     fn build(&self, app: &mut App) {
-        app.init_resource::<RunRecord>().add_systems(
-            FixedUpdate,
-            (
-                attach_estimates,
-                record_row.run_if(|clock: Res<SimClock>| clock.is_capture_step()),
-            )
-                .chain()
-                .in_set(PipelineStage::Record),
-        );
+        app.init_resource::<RunRecord>()
+            .add_systems(Restart, forget_rows.in_set(RestartSet::Clear))
+            .add_systems(
+                FixedUpdate,
+                (
+                    attach_estimates,
+                    record_row.run_if(|clock: Res<SimClock>| clock.is_capture_step()),
+                )
+                    .chain()
+                    .in_set(PipelineStage::Record),
+            );
     }
+}
+
+/// Drops the rows of the run before a restart, keeping the front end's limit.
+fn forget_rows(mut record: ResMut<RunRecord>) {
+    *record = RunRecord {
+        limit: record.limit,
+        ..default()
+    };
 }
 
 /// Files the estimates of this step's frame pairs with the rows of their frames' time.

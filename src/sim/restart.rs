@@ -1,59 +1,65 @@
-//! Starting a scenario again, or another one, in a running app (the window's restart and
-//! scenario picker): the scene respawned, every stage's state built anew, frames in flight dropped.
+//! Starting a scenario again, or another one, in a running app (the window's restart and scenario
+//! picker, the page's, and the stepper's reset): the clock on the new scenario's timestep, then the
+//! [`Restart`] schedule, in which every stage builds its own state anew.
 
-use bevy::ecs::system::RunSystemOnce;
+use std::time::Duration;
+
+use bevy::ecs::schedule::ScheduleLabel;
 use bevy::prelude::*;
 
-use super::arm::{SceneEntity, spawn_arm};
-use super::capture::{CaptureQueue, CurrentFrames};
 use super::clock::SimClock;
-use super::control::{Control, setup_control};
-use super::drive::{JointOverride, TargetOverride};
 use super::model::{ActiveScenario, RobotModel};
-use super::perception::{
-    EstimatedPairs, LatestEstimate, Perception, SegmentedFrames, TargetTracking, setup_perception,
-};
-use super::record::RunRecord;
-use super::visuals::dress_scene;
 use crate::scenario::Scenario;
 
+/// Run once by [`restart`], after the clock and the scenario are the new ones: each plugin adds
+/// the systems that put its own state back to a run's start, in the [`RestartSet`]s.
+#[derive(ScheduleLabel, Clone, Debug, PartialEq, Eq, Hash)]
+pub struct Restart;
+
+/// The order of a restart's work, one after the other.
+#[derive(SystemSet, Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum RestartSet {
+    /// Each stage drops what the old run left: frames, estimates, overrides, the record.
+    Clear,
+    /// The arm and the target respawned at the start pose.
+    Spawn,
+    /// The spawned scene dressed (meshes, materials).
+    Dress,
+    /// Each stage's state built for the new scenario (perception, control).
+    Setup,
+}
+
+/// Adds the [`Restart`] schedule with its sets in order.
+pub struct RestartPlugin;
+
+impl Plugin for RestartPlugin {
+    fn build(&self, app: &mut App) {
+        app.init_schedule(Restart);
+        app.configure_sets(
+            Restart,
+            (
+                RestartSet::Clear,
+                RestartSet::Spawn,
+                RestartSet::Dress,
+                RestartSet::Setup,
+            )
+                .chain(),
+        );
+    }
+}
+
 /// Starts `scenario` from its beginning on the running app's robot (the cameras and the capture
-/// size stay as they are): the arm and the target respawned at the start pose, the sim clock at
-/// 0, perception, control and the record built anew, joints and target back to the scenario's.
+/// size stay as they are): the sim clock at 0 on the scenario's own timestep and capture rate, the
+/// fixed schedule on that timestep, then the [`Restart`] schedule.
 pub fn restart(world: &mut World, scenario: Scenario) {
     let robot = world.resource::<RobotModel>().description.clone();
-    let scene: Vec<Entity> = world
-        .query_filtered::<Entity, With<SceneEntity>>()
-        .iter(world)
-        .collect();
-    for entity in scene {
-        world.despawn(entity);
-    }
-    let clock = *world.resource::<SimClock>();
-    world.insert_resource(SimClock::new(clock.dt, scenario.steps_per_capture()));
+    let dt = scenario.timestep();
+    world.insert_resource(SimClock::new(dt, scenario.steps_per_capture()));
     world.insert_resource(ActiveScenario::new(scenario, &robot));
-    let limit = world.get_resource::<RunRecord>().and_then(|r| r.limit);
-    world.insert_resource(RunRecord { limit, ..default() });
-    world.remove_resource::<JointOverride>();
-    world.remove_resource::<TargetOverride>();
-    world.remove_resource::<Control>();
-    world.remove_resource::<TargetTracking>();
-    if let Some(mut queue) = world.get_resource_mut::<CaptureQueue>() {
-        queue.forget();
+    if let Some(mut fixed) = world.get_resource_mut::<Time<Fixed>>() {
+        fixed.set_timestep(Duration::from_secs_f64(dt));
+        let overstep = fixed.overstep();
+        fixed.discard_overstep(overstep);
     }
-    world.insert_resource(CurrentFrames::default());
-    world.insert_resource(SegmentedFrames::default());
-    world.insert_resource(EstimatedPairs::default());
-    world.insert_resource(LatestEstimate::default());
-    let perceives = world.remove_resource::<Perception>().is_some();
-    let drawn = world.contains_resource::<CaptureQueue>();
-    // What the startup schedules did at the app's start, once more.
-    let _ = world.run_system_once(spawn_arm);
-    if drawn {
-        let _ = world.run_system_once(dress_scene);
-    }
-    if perceives {
-        let _ = world.run_system_once(setup_perception);
-    }
-    let _ = world.run_system_once(setup_control);
+    world.run_schedule(Restart);
 }

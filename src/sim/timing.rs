@@ -4,6 +4,7 @@
 use bevy::platform::time::Instant;
 use bevy::prelude::*;
 
+use super::restart::{Restart, RestartSet};
 use crate::PipelineStage;
 
 /// The stages, in order, as the timings name them.
@@ -49,6 +50,14 @@ pub struct TimingPlugin;
 impl Plugin for TimingPlugin {
     fn build(&self, app: &mut App) {
         app.init_resource::<StageTimes>()
+            .add_systems(
+                Restart,
+                (|mut commands: Commands| {
+                    commands.insert_resource(StageTimes::default());
+                    commands.insert_resource(UpdateTimes::default());
+                })
+                .in_set(RestartSet::Clear),
+            )
             .add_systems(FixedUpdate, start_clock.before(PipelineStage::Drive));
         // One clock reading after each stage, attributing the time since the last to it.
         for (i, (stage, _)) in STAGES.iter().enumerate() {

@@ -12,6 +12,7 @@ use super::arm::{DistractorBox, LinkBody, Marker, SceneEntity, SpawnArm, TargetS
 use super::frame::{robot_to_bevy_transform, robot_to_bevy_vector};
 use super::light::{LightChange, SceneLight};
 use super::model::{ActiveScenario, RobotModel};
+use super::restart::{Restart, RestartSet};
 use crate::robot::description::Rgb;
 use crate::scenario::{DISTRACTOR_SIDE, TARGET_COLOUR};
 
@@ -89,6 +90,7 @@ impl Plugin for SceneVisualsPlugin {
             .insert_resource(ClearColor(SKY))
             .init_resource::<SceneLight>()
             .add_systems(Startup, dress_scene.after(SpawnArm))
+            .add_systems(Restart, dress_scene.in_set(RestartSet::Dress))
             .add_systems(PostUpdate, apply_scene_light.after(LightChange));
     }
 }

@@ -107,22 +107,21 @@ pub fn steps_for(
             false => owed.min(to_capture),
         }
     };
-    // Not to the first capture instant while the cameras warm up (the headless runner's rule);
-    // paused, a step waits for them whole.
-    if queue.is_some_and(|q| q.warming_up) {
-        steps = if pace.paused {
-            0
-        } else {
-            steps.min(to_capture - 1)
-        };
+    let Some(queue) = queue else {
+        return steps;
+    };
+    // Paused, a step waits for warming cameras whole.
+    if pace.paused && queue.warming_up {
+        return 0;
     }
-    // Never past a step whose frame pair has not come back (the headless runner's rule).
-    if !pace.real_time
-        && let Some(queue) = queue
-    {
-        while steps > 0 && queue.missing_by(clock, clock.step + steps) {
-            steps -= 1;
-        }
+    // Never onto a step that the capture queue holds sim time short of (the headless stepper's
+    // rule); in real time only the cameras' warm-up holds it (late frame pairs are skipped).
+    let holds = |step| match pace.real_time {
+        true => queue.warming_holds(clock, step),
+        false => queue.holds(clock, step),
+    };
+    while steps > 0 && holds(clock.step + steps) {
+        steps -= 1;
     }
     steps
 }

@@ -17,7 +17,7 @@ use super::seen::{
 use crate::report::RecordRow;
 use crate::scenario::Scenario;
 use crate::sim::capture::CameraRig;
-use crate::sim::drive::JointOverride;
+use crate::sim::drive::{JointOverride, MANUAL_RATE};
 use crate::sim::perception::{LatestEstimate, Perception};
 use crate::sim::record::RunRecord;
 use crate::sim::restart::restart;
@@ -169,7 +169,10 @@ fn follow_controls(
                 .zip(&model.description.joints)
                 .map(|(q, j)| q.clamp(j.limits.0, j.limits.1))
                 .collect();
-            commands.insert_resource(JointOverride { angles });
+            commands.insert_resource(JointOverride {
+                angles,
+                rate: Some(MANUAL_RATE),
+            });
         }
         _ => commands.remove_resource::<JointOverride>(),
     }

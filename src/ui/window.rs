@@ -20,7 +20,7 @@ use crate::PipelineStage;
 use crate::scenario::{BUILT_IN, Scenario};
 use crate::sim::capture::{CameraRig, CurrentFrames};
 use crate::sim::clock::SimClock;
-use crate::sim::drive::{JointOverride, TargetOverride};
+use crate::sim::drive::{JointOverride, MANUAL_RATE, TargetOverride};
 use crate::sim::model::{ActiveScenario, RobotModel};
 use crate::sim::perception::{EstimatedPairs, LatestEstimate, Perception, TargetTracking};
 use crate::sim::record::RunRecord;
@@ -353,6 +353,7 @@ fn panels_ui(
                     }
                     commands.insert_resource(JointOverride {
                         angles: panels.manual_angles.clone(),
+                        rate: Some(MANUAL_RATE),
                     });
                 } else {
                     commands.remove_resource::<JointOverride>();
@@ -371,6 +372,7 @@ fn panels_ui(
             if moved && manual_on {
                 commands.insert_resource(JointOverride {
                     angles: panels.manual_angles.clone(),
+                    rate: Some(MANUAL_RATE),
                 });
             }
             if let Some(motion) = &scenario.scenario.target {
