@@ -38,7 +38,7 @@ fn a_restart_onto_another_physics_rate_runs_at_that_rate_as_a_fresh_app_does() {
     restarted.step_n(100).unwrap();
     // The window's scenario picker: another scenario, of 240 Hz physics, in the running app.
     let fast = scenario_at(240.0);
-    armsight::sim::restart::restart(restarted.app_mut().world_mut(), fast.clone());
+    restarted.restart(fast.clone());
     let world = restarted.app().world();
     assert_eq!(*world.resource::<SimClock>(), SimClock::new(1.0 / 240.0, 8));
     assert_eq!(
@@ -50,8 +50,6 @@ fn a_restart_onto_another_physics_rate_runs_at_that_rate_as_a_fresh_app_does() {
         "rapier steps on the new timestep"
     );
     let mut fresh = Stepper::with(robot, fast, &options).unwrap();
-    // The stepper's own reset sets the update's duration; a window sets it by its pacing.
-    restarted.reset();
     for _ in 0..240 {
         restarted.step();
         fresh.step();

@@ -15,8 +15,9 @@ import numpy as np
 
 import armsight
 
-# Hue ranges (OpenCV's 0..180) of the markers' colours; saturation and value at least 80 and 20.
-HUES = {"yellow": [(22, 38)], "blue": [(110, 130)], "red": [(0, 8), (172, 180)]}
+# Hue ranges (OpenCV's 0..180) of the markers' colours (the orange target is at 21 - 22, between
+# red and yellow); saturation and value at least 80 and 20.
+HUES = {"yellow": [(26, 34)], "blue": [(115, 125)], "red": [(0, 5), (175, 180)]}
 
 
 def centre(image_bgr, colour):
@@ -28,6 +29,10 @@ def centre(image_bgr, colour):
     if m["m00"] < 20:
         return None
     return np.array([m["m10"] / m["m00"] + 0.5, m["m01"] / m["m00"] + 0.5])
+
+
+# Joint2, world frame (m): 4 m above joint1, which sits on the 0.5 m base.
+JOINT2 = np.array([0.0, 0.0, 4.5])
 
 
 def projection(camera):
@@ -48,19 +53,26 @@ def rot_y(a):
 def angles(yellow, blue, red):
     """q2, q3, q4 from the markers' centres (world frame; joint1 is 0 in task 2.1).
 
-    Each marker sits raised along its own frame's z: yellow 0.3 above joint2, blue 0.2 and red
-    2.95 along link2 from joint4 (see the robot file). So red - blue runs along link2, and
-    joint4 - joint2 = (blue - 0.2 z2) - (yellow - 0.3 z0), z0 turning with q2 only.
+    Joint2 stays at JOINT2. Each marker sits raised along its own frame's z (see the robot
+    file): yellow 0.3 along z0 (which turns with q2 alone) from joint2, blue 0.2 and red 2.95
+    along link2 (z2) from joint4. So red - blue runs along z2, joint4 = blue - 0.2 z2, and
+    link1 (z1) runs from joint2 to joint4.
     """
     z2 = (red - blue) / np.linalg.norm(red - blue)
-    q2 = 0.0
-    for _ in range(3):  # z0 depends on q2: a few rounds settle it
-        z0 = rot_y(q2) @ [0, 0, 1]
-        z1 = (blue - 0.2 * z2) - (yellow - 0.3 * z0)
-        z1 /= np.linalg.norm(z1)
-        q2 = np.arctan2(z1[0], z1[2])
-    q3 = -np.arcsin(np.clip(z1[1], -1, 1))
-    local = (rot_y(q2) @ rot_x(q3)).T @ z2
+    z1 = (blue - 0.2 * z2) - JOINT2
+    z1 /= np.linalg.norm(z1)
+    z0 = (yellow - JOINT2) / 0.3
+    # z1 = (s2 c3, -s3, c2 c3) alone loses q2 as link1 nears the horizontal (c3 -> 0); the bend
+    # at joint4 gives link1's other axes, scaled by |sin q4|: x1 = (c2, 0, -s2) and
+    # y1 = (s2 s3, c3, c2 s3), up to a sign: the one that agrees with z0 = (s2, 0, c2).
+    x1 = np.cross(np.cross(z1, z2), z1)
+    if np.dot([-x1[2], x1[0]], [z0[0], z0[2]]) < 0:
+        x1 = -x1
+    y1 = np.cross(z1, x1)
+    q2 = np.arctan2(z1[0] - x1[2], z1[2] + x1[0])
+    s2, c2 = np.sin(q2), np.cos(q2)
+    q3 = np.arctan2(-z1[1] + s2 * y1[0] + c2 * y1[2], np.hypot(z1[0], z1[2]) + y1[1])
+    local = (rot_y(q2) @ rot_x(q3)).T @ z2  # link2 in link1's frame: (s4, 0, c4)
     q4 = np.arctan2(local[0], local[2])
     return np.array([q2, q3, q4])
 

@@ -118,21 +118,29 @@ def run_example(name, *args):
 
 
 def test_task2_opencv_example_estimates_the_joints_within_the_assignments_bound():
-    out = run_example("task2_opencv.py", "--frames", "90")
+    out = run_example("task2_opencv.py", "--frames", "300")
     print(out)
     ours = [float(x) for x in re.search(r"OpenCV, this script\s+(.*)", out).group(1).split()]
     theirs = [float(x) for x in re.search(r"armsight's estimator\s+(.*)", out).group(1).split()]
-    # The assignment asked for a mean error under 0.15 rad; this plain way does far better.
-    assert max(ours) < 0.05, out
-    assert max(theirs) < 0.01, out
+    # The assignment asked for a mean error under 0.15 rad; this plain way does far better
+    # (0.0026 / 0.0020 / 0.0044 over 600 pairs), armsight's fit better still.
+    assert max(ours) < 0.02, out
+    assert max(theirs) < 0.005, out
 
 
 def test_follow_example_keeps_the_end_effector_near_a_reachable_target():
     out = run_example("follow.py", "--seconds", "15")
     print(out)
-    frames, rms = re.search(r"(\d+) frames in reach after 5 s, RMS distance ([0-9.]+) m", out).groups()
-    assert int(frames) > 30, out
-    assert float(rms) < 0.1, out
+    figures = dict(
+        (who, (int(n), float(rms)))
+        for who, n, rms in re.findall(r", (.+): (\d+) frames in reach after 5 s, RMS distance ([0-9.]+) m", out)
+    )
+    frames, ours = figures["this script"]
+    assert frames > 100, out
+    # A plain Jacobian step (0.046 m here) against armsight's planned one (0.006 m).
+    assert ours < 0.1, out
+    assert figures["armsight's controller"] == (frames, figures["armsight's controller"][1])
+    assert figures["armsight's controller"][1] < 0.02, out
 
 
 def test_random_agent_example_runs_gymnasiums_loop():

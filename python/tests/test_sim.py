@@ -153,8 +153,6 @@ def test_bad_input_is_a_clear_exception(tmp_path):
             sim.command("up")
         with pytest.raises(ValueError, match="0 or more"):
             sim.step(-1)
-        with pytest.raises(ValueError, match="no target to move"):
-            sim.set_target([0.0, 0.0, 1.0])
         with pytest.raises(RuntimeError, match="capture=False"):
             sim.images()
         with pytest.raises(ValueError, match="no row recorded"):
@@ -163,6 +161,10 @@ def test_bad_input_is_a_clear_exception(tmp_path):
         assert sim.estimate() is None
     with pytest.raises(ValueError, match="closed"):
         sim.step()
+    with armsight.Sim("occlusion", capture=False) as held:
+        with pytest.raises(ValueError, match="no target to move"):
+            held.set_target([0.0, 0.0, 1.0])
+        assert held.target() is None
     sim.close()  # idempotent
     assert sim.closed
     with pytest.raises(ValueError, match="robot `ivr2021` has 4 joints"):

@@ -155,17 +155,31 @@ impl Stepper {
     /// Starts the scenario again from its beginning: the clock at 0, the arm at its start pose,
     /// every stage's state anew (the window's restart), joints and target back to the scenario's.
     pub fn reset(&mut self) {
-        restart(self.app.world_mut(), self.scenario.clone());
-        let step = Duration::from_secs_f64(self.scenario.timestep());
+        self.restart(self.scenario.clone());
+    }
+
+    /// Starts another scenario on the same robot and cameras, as the window's scenario picker
+    /// does (its timestep and capture rate too); [`Stepper::reset`] then starts it again.
+    pub fn restart(&mut self, scenario: Scenario) {
+        restart(self.app.world_mut(), scenario.clone());
+        let step = Duration::from_secs_f64(scenario.timestep());
         self.app
             .insert_resource(TimeUpdateStrategy::ManualDuration(step));
+        self.scenario = scenario;
         self.recent.clear();
         self.fresh = 0;
     }
 
     /// One physics step; returns how many frame pairs it handed on to the pipeline.
     pub fn step(&mut self) -> usize {
-        step(&mut self.app);
+        // An app's first update runs no fixed step (its clock starts there): one more then.
+        let before = self.clock().step;
+        for _ in 0..3 {
+            step(&mut self.app);
+            if self.clock().step > before {
+                break;
+            }
+        }
         let pairs = take_current_frames(&mut self.app);
         self.fresh = pairs.len();
         if !pairs.is_empty() {
