@@ -19,8 +19,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             .row_at(time)
             .expect("the row of the pair's instant")
             .truth;
-        for j in 1..4 {
-            worst = worst.max((estimate.q[j] - truth[j]).abs());
+        // vision1 estimates joints 2 - 4; joint1 is held at 0.
+        for (q, t) in estimate.q.iter().zip(truth).skip(1) {
+            worst = worst.max((q - t).abs());
         }
     }
     println!(

@@ -436,6 +436,8 @@ fn bad_input_fails_clearly_without_panic() {
             !stdout.contains("null") && !stdout.contains("NaN"),
             "case {n} {args:?}: {stdout}"
         );
+        // A refused run leaves no (empty) output folder behind.
+        assert!(!out.exists(), "case {n} {args:?} left {}", out.display());
     }
     std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -140,7 +140,7 @@ fn a_follow_scenario_without_cameras_is_refused() {
 #[test]
 fn stepping_frame_by_frame_processes_one_pair_each_and_a_reset_renders_the_same_images() {
     let mut sim = Stepper::new(&SimOptions::new("vision1")).unwrap();
-    let mut run = |sim: &mut Stepper| {
+    let run = |sim: &mut Stepper| {
         let mut seen = Vec::new();
         for n in 1..=6 {
             sim.step_frame().unwrap();
