@@ -16,7 +16,9 @@ import sys
 import tempfile
 import time
 
-sys.path.insert(0, os.path.join(os.path.dirname(__file__), "tests"))
+# The tests' folder in place of this one, whose armsight/ is the package's source without its
+# compiled module: the installed package is the one to measure.
+sys.path[0] = os.path.join(os.path.dirname(os.path.abspath(__file__)), "tests")
 
 import armsight  # noqa: E402
 from conftest import armsight_binary  # noqa: E402

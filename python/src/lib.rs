@@ -178,6 +178,21 @@ fn array<'py>(py: Python<'py>, values: Vec<f64>) -> Bound<'py, PyArray1<f64>> {
     PyArray1::from_vec(py, values)
 }
 
+/// A frame's pixels as RGB (or BGR), row by row: three bytes a pixel, its alpha left out.
+fn rgb_of(frame: &armsight::sim::capture::CpuFrame, bgr: bool) -> Vec<u8> {
+    let mut out = vec![0; frame.rgba.len() / 4 * 3];
+    let pixels = out.chunks_exact_mut(3).zip(frame.rgba.chunks_exact(4));
+    match bgr {
+        true => pixels.for_each(|(o, p)| {
+            o[0] = p[2];
+            o[1] = p[1];
+            o[2] = p[0];
+        }),
+        false => pixels.for_each(|(o, p)| o.copy_from_slice(&p[..3])),
+    }
+    out
+}
+
 /// A 3-vector from a Python sequence, or a `ValueError` naming `what`.
 fn point(what: &str, value: &Bound<'_, PyAny>) -> PyResult<[f64; 3]> {
     let values: Vec<f64> = value
@@ -444,23 +459,23 @@ impl Sim {
             let pair = s.newest_frames().ok_or_else(|| {
                 RunError::Input("no frame pair yet: call step_frame() first".into())
             })?;
-            Ok(pair
-                .iter()
-                .map(|frame| {
-                    let mut rgb = Vec::with_capacity(frame.rgba.len() / 4 * 3);
-                    for px in frame.rgba.chunks_exact(4) {
-                        match bgr {
-                            true => rgb.extend_from_slice(&[px[2], px[1], px[0]]),
-                            false => rgb.extend_from_slice(&px[..3]),
-                        }
-                    }
-                    (rgb, frame.height as usize, frame.width as usize)
-                })
-                .collect::<Vec<_>>())
+            // One thread per camera: the renderer is idle meanwhile.
+            Ok(std::thread::scope(|scope| {
+                let converting: Vec<_> = pair
+                    .iter()
+                    .map(|frame| {
+                        scope.spawn(move || (rgb_of(frame, bgr), frame.height, frame.width))
+                    })
+                    .collect();
+                converting
+                    .into_iter()
+                    .map(|c| c.join().expect("a conversion does not panic"))
+                    .collect::<Vec<_>>()
+            }))
         })?;
         let arrays = frames
             .into_iter()
-            .map(|(rgb, h, w)| PyArray1::from_vec(py, rgb).reshape([h, w, 3]))
+            .map(|(rgb, h, w)| PyArray1::from_vec(py, rgb).reshape([h as usize, w as usize, 3]))
             .collect::<PyResult<Vec<_>>>()?;
         PyTuple::new(py, arrays)
     }
