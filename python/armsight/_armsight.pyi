@@ -2,72 +2,76 @@
 
 import os
 from types import TracebackType
-from typing import Any, Literal, Optional, Sequence, Tuple, TypedDict, Union
+from typing import Any, Literal, Optional, Sequence, Tuple, TypedDict, Union, final
 
 import numpy as np
 import numpy.typing as npt
 
+__all__ = ["Sim", "fk", "ik", "scenarios", "__version__"]
+
 __version__: str
 
-FloatArray = npt.NDArray[np.float64]
-Image = npt.NDArray[np.uint8]
-PathLike = Union[str, "os.PathLike[str]"]
+_FloatArray = npt.NDArray[np.float64]
+_Image = npt.NDArray[np.uint8]
+_PathLike = Union[str, "os.PathLike[str]"]
+_Floats = Union[Sequence[float], npt.NDArray[Any]]
 
-class Camera(TypedDict):
+class _Camera(TypedDict):
     name: str
-    K: FloatArray
+    K: _FloatArray
     """OpenCV intrinsics (3x3): fx, fy, cx, cy; pixel (i, j) has its centre at (i + 0.5, j + 0.5)."""
-    extrinsics: FloatArray
+    extrinsics: _FloatArray
     """World to camera (4x4): x right, y down, z forward (OpenCV's convention)."""
     width: int
     height: int
-    position: FloatArray
+    position: _FloatArray
     """The optical centre, world frame (m)."""
 
-class Joints(TypedDict):
+class _Joints(TypedDict):
     names: list[str]
-    angles: FloatArray
-    velocities: FloatArray
-    commanded: FloatArray
+    angles: _FloatArray
+    velocities: _FloatArray
+    commanded: _FloatArray
 
-class Truth(TypedDict):
+class _Truth(TypedDict):
     time: float
-    angles: FloatArray
-    commanded: FloatArray
-    end_effector: FloatArray
-    target: Optional[FloatArray]
+    angles: _FloatArray
+    commanded: _FloatArray
+    end_effector: _FloatArray
+    target: Optional[_FloatArray]
 
-class Estimate(TypedDict):
+class _Estimate(TypedDict):
     time: float
-    angles: FloatArray
-    sigma: FloatArray
+    angles: _FloatArray
+    sigma: _FloatArray
     """Standard deviation per joint (rad); NaN for joints not estimated."""
     estimated: list[bool]
     residual_px: float
     markers_used: int
 
-class Detection(TypedDict):
+class _Detection(TypedDict):
     camera: str
     marker: str
     state: Literal["whole", "partial", "hidden"]
     centroid: Optional[Tuple[float, float]]
     area: int
 
-class EndEffector(TypedDict):
-    from_angles: FloatArray
-    from_images: Optional[FloatArray]
+class _EndEffector(TypedDict):
+    from_angles: _FloatArray
+    from_images: Optional[_FloatArray]
 
-class Forward(TypedDict):
-    end_effector: FloatArray
-    markers: dict[str, FloatArray]
+class _Forward(TypedDict):
+    end_effector: _FloatArray
+    markers: dict[str, _FloatArray]
 
-class Inverse(TypedDict):
-    q: FloatArray
+class _Inverse(TypedDict):
+    q: _FloatArray
     converged: bool
     reachable: bool
     residual_m: float
     iterations: int
 
+@final
 class Sim:
     """One simulated scenario: the arm, its two cameras and armsight's whole pipeline.
 
@@ -77,12 +81,13 @@ class Sim:
     one-line message. A context manager: ``close()`` on exit.
     """
 
-    def __init__(
-        self,
-        scenario: Optional[PathLike] = "vision1",
-        robot: Optional[PathLike] = None,
+    def __new__(
+        cls,
+        scenario: Optional[_PathLike] = None,
+        robot: Optional[_PathLike] = None,
         capture: bool = True,
-    ) -> None: ...
+    ) -> "Sim":
+        """``scenario``: a built-in name or a file (None: ``"vision1"``)."""
     def close(self) -> None:
         """Ends the simulation and frees it; idempotent."""
     @property
@@ -144,43 +149,43 @@ class Sim:
         """Runs ``n`` physics steps (the GIL released; Ctrl+C raises KeyboardInterrupt)."""
     def step_frame(self) -> int:
         """Steps to the next frame pair processed (segmented and estimated); returns the steps."""
-    def images(self, bgr: bool = False) -> Tuple[Image, Image]:
+    def images(self, bgr: bool = False) -> Tuple[_Image, _Image]:
         """Both cameras' newest images, (height, width, 3) uint8 RGB, or BGR for OpenCV."""
-    def cameras(self) -> list[Camera]:
+    def cameras(self) -> list[_Camera]:
         """Per camera: name, K, extrinsics (world to camera), width, height, position."""
-    def command(self, q: Optional[Sequence[float]]) -> None:
+    def command(self, q: Optional[_Floats]) -> None:
         """Drives the joints by hand towards ``q`` (rad, within the limits), each at its speed
         limit, in place of the scenario or the controller; None hands them back."""
-    def joints(self) -> Joints:
+    def joints(self) -> _Joints:
         """The joints' true state now (ground truth)."""
-    def truth(self, time: Optional[float] = None) -> Truth:
+    def truth(self, time: Optional[float] = None) -> _Truth:
         """The truth recorded at a capture instant (default: the newest frame pair's), as
         ``timeseries.csv`` writes it; kept for the last 300 frame pairs."""
-    def target(self) -> Optional[FloatArray]:
+    def target(self) -> Optional[_FloatArray]:
         """Where the target truly is now (world frame, m); None without a target."""
-    def set_target(self, xyz: Optional[Sequence[float]]) -> None:
+    def set_target(self, xyz: Optional[_Floats]) -> None:
         """Holds the target at ``xyz`` (world frame, m); None gives it back to its path."""
-    def estimate(self) -> Optional[Estimate]:
+    def estimate(self) -> Optional[_Estimate]:
         """armsight's estimate from the newest frame pair; None before the first."""
-    def detections(self) -> list[Detection]:
+    def detections(self) -> list[_Detection]:
         """Per camera and marker, what the newest estimate saw."""
-    def end_effector(self) -> Optional[EndEffector]:
+    def end_effector(self) -> Optional[_EndEffector]:
         """The estimated end effector (world frame, m): from the angles and from the images."""
-    def located_target(self) -> Optional[FloatArray]:
+    def located_target(self) -> Optional[_FloatArray]:
         """Where vision located the target in the newest frame pair (world frame, m), or None."""
 
 def fk(
-    q: Sequence[float], robot: Optional[PathLike] = None, world: bool = False
-) -> Forward:
-    """Forward kinematics, as ``armsight fk``: frame of joint1 unless ``world``."""
+    q: _Floats, robot: Optional[_PathLike] = None, world: bool = False
+) -> _Forward:
+    """_Forward kinematics, as ``armsight fk``: frame of joint1 unless ``world``."""
 
 def ik(
-    xyz: Sequence[float],
-    freeze: Sequence[str] = (),
-    robot: Optional[PathLike] = None,
+    xyz: _Floats,
+    freeze: Optional[Sequence[str]] = None,
+    robot: Optional[_PathLike] = None,
     world: bool = False,
-) -> Inverse:
-    """Inverse kinematics, as ``armsight ik``: the closest pose within the limits, searched from
+) -> _Inverse:
+    """_Inverse kinematics, as ``armsight ik``: the closest pose within the limits, searched from
     starts all over the joint ranges; ``freeze`` names joints held at 0 (names or j1..j4)."""
 
 def scenarios() -> list[str]:

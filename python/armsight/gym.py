@@ -14,21 +14,25 @@ the true target (m) at the instant the observation shows. Needs ``pip install ar
 
 from __future__ import annotations
 
+import importlib.util
 from typing import Any, Optional
 
 import numpy as np
 
-try:
-    import gymnasium
-    from gymnasium import spaces
-except ImportError as error:  # pragma: no cover - the message is the point
+if importlib.util.find_spec("gymnasium") is None:
     raise ImportError(
         "armsight.gym needs gymnasium: pip install 'armsight[gym]' (or pip install gymnasium)"
-    ) from error
+    )
+
+import gymnasium  # noqa: E402
+from gymnasium import spaces  # noqa: E402
 
 from armsight._armsight import Sim
 
 __all__ = ["ReachEnv"]
+
+#: The half-width of the box the located target is observed in (m), past any camera's view.
+SCENE_M = 100.0
 
 #: Frame pairs an episode lasts before it is truncated (10 sim seconds at 30 Hz).
 MAX_EPISODE_STEPS = 300
@@ -75,7 +79,11 @@ class ReachEnv(gymnasium.Env):
                 }
             )
         else:
-            self.observation_space = spaces.Box(-np.inf, np.inf, shape=(n + 3,), dtype=np.float64)
+            # The estimate keeps within the joints' limits; the target, within the scene.
+            reach = np.full(3, SCENE_M)
+            low = np.concatenate([self._lower, -reach])
+            high = np.concatenate([self._upper, reach])
+            self.observation_space = spaces.Box(low, high, dtype=np.float64)
         self._q = np.zeros(n)
         self._located = np.zeros(3)
 
@@ -87,16 +95,19 @@ class ReachEnv(gymnasium.Env):
         if located is not None:
             self._located = located
         truth = self.sim.truth()
+        assert truth["target"] is not None, "a follow scenario has a target"
         distance = float(np.linalg.norm(truth["end_effector"] - truth["target"]))
         info = {
             "time": truth["time"],
             "distance": distance,
             "target_located": located is not None,
         }
+        obs: Any
         if self.obs_kind == "images":
             obs = dict(zip(self.sim.camera_names, self.sim.images()))
         else:
             estimate = self.sim.estimate()
+            assert estimate is not None, "a frame pair was just processed"
             obs = np.concatenate([estimate["angles"], self._located])
         return obs, info
 

@@ -687,18 +687,18 @@ fn fk<'py>(
 
 /// Inverse kinematics: the closest pose to `xyz` within the limits (frame of joint1, or world).
 #[pyfunction]
-#[pyo3(signature = (xyz, freeze = Vec::new(), robot = None, world = false))]
+#[pyo3(signature = (xyz, freeze = None, robot = None, world = false))]
 fn ik<'py>(
     py: Python<'py>,
     xyz: &Bound<'_, PyAny>,
-    freeze: Vec<String>,
+    freeze: Option<Vec<String>>,
     robot: Option<&Bound<'_, PyAny>>,
     world: bool,
 ) -> PyResult<Bound<'py, PyDict>> {
     let target = point("xyz", xyz)?;
     let robot = robot_of(robot)?;
     let solution = py
-        .detach(|| query::inverse(&robot, &target, world, &freeze))
+        .detach(|| query::inverse(&robot, &target, world, &freeze.unwrap_or_default()))
         .map_err(PyValueError::new_err)?;
     let d = PyDict::new(py);
     d.set_item("q", array(py, solution.q))?;

@@ -3,6 +3,7 @@
 import csv
 import json
 import subprocess
+import sys
 import threading
 
 import cv2
@@ -229,3 +230,15 @@ def test_two_sims_side_by_side_do_not_disturb_each_other():
     for name, seen in results.items():
         for (a1, i1), (a2, i2) in zip(seen, expected[name]):
             assert np.array_equal(a1, a2) and np.array_equal(i1, i2)
+
+
+def test_the_type_stubs_match_the_module(tmp_path):
+    # mypy's stubtest imports the module and compares every name, signature and default.
+    done = subprocess.run(
+        [sys.executable, "-m", "mypy.stubtest", "armsight"],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+        timeout=300,
+    )
+    assert done.returncode == 0, done.stdout + done.stderr
