@@ -319,6 +319,10 @@ const BAD_INPUTS: &[BadInput] = &[
         "`target`",
     ),
     bad_scenario(
+        r#"(name: "x", duration: 1.0, joints: Follow(frozen: ["joint1", "joint2", "joint3", "joint4"]), target: Some((radius: 0.25, x: Constant(1.0), y: Constant(1.0), z: Constant(5.0))))"#,
+        "`joints.frozen`: freezes every joint",
+    ),
+    bad_scenario(
         r#"(name: "x", duration: 1.0, joints: Signals({}), target: Some((radius: -0.2, x: Constant(1.0), y: Constant(1.0), z: Constant(5.0))))"#,
         "`target.radius`",
     ),

@@ -131,7 +131,7 @@ pub fn headless_app(
 }
 
 /// Log lines on stderr, with colour only on a terminal (and not with `NO_COLOR` set).
-fn plain_log_lines(_: &mut App) -> Option<bevy::log::BoxedFmtLayer> {
+pub fn plain_log_lines(_: &mut App) -> Option<bevy::log::BoxedFmtLayer> {
     let colour = std::io::stderr().is_terminal() && std::env::var_os("NO_COLOR").is_none();
     Some(Box::new(
         bevy::log::tracing_subscriber::fmt::Layer::default()

@@ -7,8 +7,8 @@ mod runner;
 mod stepper;
 
 pub use app::{
-    QUIET_LOG, capture_only_app, drain_frames, headless_app, load_robot, render_settled,
-    rendering_app, run_steps, save_frame, simulation_app, single_threaded, step,
+    QUIET_LOG, capture_only_app, drain_frames, headless_app, load_robot, plain_log_lines,
+    render_settled, rendering_app, run_steps, save_frame, simulation_app, single_threaded, step,
     take_current_frames,
 };
 pub use error::RunError;

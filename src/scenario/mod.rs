@@ -348,6 +348,15 @@ impl Scenario {
                 if self.target.is_none() {
                     return Err(("target".into(), "a Follow scenario needs a target".into()));
                 }
+                if self.joints.frozen(robot).iter().all(|&f| f) {
+                    return Err((
+                        "joints.frozen".into(),
+                        format!(
+                            "freezes every joint ({}): nothing is left to steer with",
+                            robot.joint_names().join(", ")
+                        ),
+                    ));
+                }
             }
         }
         if let Some(target) = &self.target {

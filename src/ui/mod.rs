@@ -23,6 +23,11 @@ use crate::sim::record::RunRecord;
 use pace::PacePlugin;
 use view::ViewerPlugin;
 
+/// Log filter for winit's warnings about the X server's settings (a virtual display has no
+/// XSETTINGS and no size in millimetres): nothing armsight can act on.
+#[cfg(not(target_arch = "wasm32"))]
+const WINDOW_SYSTEM_LOG: &str = "winit::platform_impl::linux::x11=error";
+
 /// An app with a window that runs `scenario`, paced (see [`pace`]); natively with the panels of
 /// [`window`] (their options in `options`).
 pub fn window_app(
@@ -52,12 +57,14 @@ pub fn window_app(
             render_creation: crate::app::render_settings().into(),
             ..default()
         })
+        // As quiet as a headless run, and colour only on a terminal (`RUST_LOG` for more).
         .set(bevy::log::LogPlugin {
             filter: format!(
-                "{},{}",
-                bevy::log::DEFAULT_FILTER,
+                "{},{},{WINDOW_SYSTEM_LOG}",
+                crate::headless::QUIET_LOG,
                 crate::app::UNUSED_PLUGIN_LOG
             ),
+            fmt_layer: crate::headless::plain_log_lines,
             ..default()
         });
     app.add_plugins(plugins)
