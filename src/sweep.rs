@@ -13,7 +13,7 @@ use std::str::FromStr;
 
 use crate::headless::{self, RunError, RunOptions};
 use crate::report::Summary;
-use crate::report::stats::joint_key;
+use crate::report::stats::{SIGHTINGS, joint_key};
 use crate::rng::Xorshift;
 use crate::robot::RobotDescription;
 use crate::scenario::{HeldPose, JointMotion, Scenario, Signal, SineTerm, TargetMotion};
@@ -125,6 +125,11 @@ pub const FIGURES: &[&str] = &[
     "mean_residual_px",
     "rms_reachable_m",
     "excess_rms_m",
+    "track_whole_m",
+    "track_one_camera_m",
+    "track_pieces_m",
+    "track_behind_m",
+    "track_unseen_m",
     "fk_mean_image_vs_fk_m",
 ];
 
@@ -204,6 +209,16 @@ impl SweepRow {
                 .map(|t| number(t.excess_rms_m))
                 .unwrap_or_default(),
         );
+        // The track's error by how the cameras saw the target (`track_<how>_m`).
+        for how in SIGHTINGS {
+            figures.push(
+                tracking
+                    .and_then(|t| t.target_by_sighting.get(how))
+                    .filter(|f| f.track_frames > 0)
+                    .map(|f| number(f.track_rms_m))
+                    .unwrap_or_default(),
+            );
+        }
         figures.push(
             summary
                 .fk_check

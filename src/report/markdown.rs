@@ -74,6 +74,24 @@ pub fn write_summary_markdown(path: &Path, summary: &Summary) -> Result<(), Repo
             t.target_vision_rms_m,
             t.hold_jitter_rad
         ));
+        let by: Vec<String> = t
+            .target_by_sighting
+            .iter()
+            .map(|(how, f)| {
+                format!(
+                    "{how} {} frames, the track {:.4} m RMS off (over {}), located in {} at {:.4} m \
+                     RMS",
+                    f.frames, f.track_rms_m, f.track_frames, f.located_frames, f.located_rms_m
+                )
+            })
+            .collect();
+        if !by.is_empty() {
+            md.push_str(&format!(
+                "The target by how the cameras saw it (after {:.0} s): {}.\n\n",
+                t.settle_s,
+                by.join("; ")
+            ));
+        }
     }
     if let Some(fk) = &summary.fk_check {
         md.push_str(&format!(

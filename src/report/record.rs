@@ -3,7 +3,7 @@
 use nalgebra::Point3;
 
 use crate::control::ControlStep;
-use crate::estimate::target::TargetObservation;
+use crate::estimate::target::{TargetObservation, TargetSeen, TargetSighting};
 use crate::estimate::{JointEstimate, MarkerDetection, Visibility};
 
 /// One recorded instant: the truth, the command, and what vision and the controller made of it.
@@ -30,7 +30,7 @@ pub struct RecordRow {
 /// Rows that nothing more will be filed with, kept as the figures the reports read, packed flat
 /// (about 0.4 KB a row instead of 1.6 KB) and in chunks that a long run can move to a file (see
 /// [`SettledRows::write_to`]). What only the time series reads (centroids, blob areas, the
-/// target's measurement and sightings, the controller's reference) is dropped: rows go to
+/// target's measurement and its sightings' circles, the controller's reference) is dropped: rows go to
 /// `timeseries.csv` before they settle.
 #[derive(Clone, Debug, Default)]
 pub struct SettledRows {
@@ -157,10 +157,20 @@ impl SettledRows {
                 }));
             }
         }
+        if let Some(t) = &row.target_seen {
+            self.codes.push(t.sightings.len() as u8);
+            self.codes.extend(t.sightings.iter().map(|s| match s.seen {
+                TargetSeen::Located => 0,
+                TargetSeen::Piece => 1,
+                TargetSeen::Behind => 2,
+                TargetSeen::Unseen => 3,
+            }));
+        }
     }
 
     /// The rows as the reports read them, in order: detections carry their visibility only (no
-    /// centroid, no area), the target seen its position only, the control step no reference.
+    /// centroid, no area), the target seen its position and how each camera counted it only, the
+    /// control step no reference.
     pub fn rows(&self) -> Vec<RecordRow> {
         let (mut at, mut code) = (0, 0);
         (0..self.rows)
@@ -223,10 +233,28 @@ impl SettledRows {
                 used,
             }
         });
-        let target_seen = (flags & HAS_TARGET_SEEN != 0).then(|| TargetObservation {
-            position: point(take(3)),
-            measurement: None,
-            sightings: Vec::new(),
+        let target_seen = (flags & HAS_TARGET_SEEN != 0).then(|| {
+            let cameras = self.codes[code] as usize;
+            let seen = &self.codes[code + 1..code + 1 + cameras];
+            code += 1 + cameras;
+            TargetObservation {
+                position: point(take(3)),
+                measurement: None,
+                sightings: seen
+                    .iter()
+                    .map(|&k| TargetSighting {
+                        seen: match k {
+                            0 => TargetSeen::Located,
+                            1 => TargetSeen::Piece,
+                            2 => TargetSeen::Behind,
+                            _ => TargetSeen::Unseen,
+                        },
+                        centre: None,
+                        rim_rms_px: None,
+                        regions: 0,
+                    })
+                    .collect(),
+            }
         });
         let control = (flags & HAS_CONTROL != 0).then(|| ControlStep {
             time: take(1)[0],
@@ -300,15 +328,19 @@ mod tests {
                     target_seen: (k % 4 != 1).then(|| TargetObservation {
                         position: (k % 3 != 0).then(|| Point3::new(5.0, t * 0.1, 4.6)),
                         measurement: None,
-                        sightings: vec![
-                            TargetSighting {
-                                seen: TargetSeen::Located,
+                        sightings: (0..2)
+                            .map(|c| TargetSighting {
+                                seen: [
+                                    TargetSeen::Located,
+                                    TargetSeen::Piece,
+                                    TargetSeen::Behind,
+                                    TargetSeen::Unseen,
+                                ][if c == 0 { k % 4 } else { (k / 4) % 4 }],
                                 centre: Some(Vector2::new(1.0, 2.0)),
                                 rim_rms_px: Some(0.1),
                                 regions: 1,
-                            };
-                            2
-                        ],
+                            })
+                            .collect(),
                     }),
                     control: (k % 6 != 2).then(|| ControlStep {
                         time: t,
@@ -376,6 +408,7 @@ mod tests {
         assert_eq!(ra, rb);
         // The figures compared are there to compare.
         assert!(tracking(&back, &rb, 5.0).is_some_and(|t| t.target_seen_frames > 0));
+        assert!(tracking(&back, &rb, 5.0).is_some_and(|t| t.target_by_sighting.len() == 5));
         assert!(fk_check(&robot, &schedule, &back).is_some_and(|f| !f.rows.is_empty()));
         assert!(estimate_errors(&estimated, &back)["j4"].hidden_frames > 0);
         assert_eq!(tracking(&rows, &ra, 5.0), tracking(&back, &rb, 5.0));

@@ -8,6 +8,7 @@ use serde::Serialize;
 
 use super::calibration::{CalibratedRange, calibrated_range};
 use super::record::RecordRow;
+use crate::estimate::target::{TargetObservation, TargetSeen};
 use crate::estimate::{Visibility, end_effector_from_images};
 use crate::robot::{Kinematics, REACH_TOLERANCE_M, Reach, RobotDescription};
 use crate::scenario::JointSchedule;
@@ -109,9 +110,49 @@ pub struct Tracking {
     pub target_vision_rms_m: f64,
     /// Rows in which vision located the target.
     pub target_seen_frames: u64,
+    /// The target's figures by how the cameras saw it ([`sighting`]: `whole`, `one_camera`,
+    /// `pieces`, `behind`, `unseen`), over the rows whose frames were estimated.
+    pub target_by_sighting: BTreeMap<String, TargetSighted>,
     /// RMS change of the true joint-angle rate from one row to the next while the target is out
     /// of reach (rad per row, squared differences): jitter while holding the closest pose.
     pub hold_jitter_rad: f64,
+}
+
+/// The target's errors over the rows of one way of seeing it.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct TargetSighted {
+    /// Rows seen this way.
+    pub frames: u64,
+    /// Of those, the rows with a plan that had a target.
+    pub track_frames: u64,
+    /// RMS distance from the true target of where the controller's track put it (m), over them.
+    pub track_rms_m: f64,
+    /// Rows in which vision located the target (triangulated it).
+    pub located_frames: u64,
+    /// RMS distance of those locations from the true target (m).
+    pub located_rms_m: f64,
+}
+
+/// The ways [`sighting`] names, from the best seen to the least.
+pub const SIGHTINGS: [&str; 5] = ["whole", "one_camera", "pieces", "behind", "unseen"];
+
+/// How the cameras saw the target in a frame pair: `whole` (both located its outline),
+/// `one_camera` (one did, the other nothing), `pieces` (some camera saw only pieces of it),
+/// `behind` (some camera had it behind a marker's disc, none saw pieces), `unseen` (neither).
+pub fn sighting(seen: &TargetObservation) -> &'static str {
+    let kinds: Vec<TargetSeen> = seen.sightings.iter().map(|s| s.seen).collect();
+    let any = |k: TargetSeen| kinds.contains(&k);
+    if !kinds.is_empty() && kinds.iter().all(|&k| k == TargetSeen::Located) {
+        "whole"
+    } else if any(TargetSeen::Piece) {
+        "pieces"
+    } else if any(TargetSeen::Behind) {
+        "behind"
+    } else if any(TargetSeen::Located) {
+        "one_camera"
+    } else {
+        "unseen"
+    }
 }
 
 /// Task 3.1's table: per held pose, the end effector from the images against `K(q)` of the
@@ -280,6 +321,8 @@ pub fn tracking(rows: &[RecordRow], reach: &[Option<f64>], settle_s: f64) -> Opt
     let mut excess = Vec::new();
     let mut vision = Vec::new();
     let mut jitter = Vec::new();
+    // Per way of seeing the target: its rows, the track's errors and the located errors.
+    let mut sighted: BTreeMap<&str, (u64, Vec<f64>, Vec<f64>)> = BTreeMap::new();
     let mut previous: Option<(&RecordRow, bool)> = None;
     let mut before_previous: Option<&RecordRow> = None;
     for &(row, closest) in &after {
@@ -297,6 +340,16 @@ pub fn tracking(rows: &[RecordRow], reach: &[Option<f64>], settle_s: f64) -> Opt
         }
         if let Some(seen) = row.target_seen.as_ref().and_then(|t| t.position) {
             vision.push((seen - target).norm());
+        }
+        if let Some(seen) = &row.target_seen {
+            let class = sighted.entry(sighting(seen)).or_default();
+            class.0 += 1;
+            if let Some(track) = row.control.as_ref().and_then(|c| c.target) {
+                class.1.push((track - target).norm());
+            }
+            if let Some(p) = seen.position {
+                class.2.push((p - target).norm());
+            }
         }
         if let (Some((prev, prev_reach)), Some(before)) = (previous, before_previous)
             && !reach
@@ -325,6 +378,19 @@ pub fn tracking(rows: &[RecordRow], reach: &[Option<f64>], settle_s: f64) -> Opt
         excess_over_0_1_m_frames: excess.iter().filter(|e| **e > 0.1).count() as u64,
         target_vision_rms_m: rms(&vision),
         target_seen_frames: vision.len() as u64,
+        target_by_sighting: sighted
+            .into_iter()
+            .map(|(name, (frames, track, located))| {
+                let figures = TargetSighted {
+                    frames,
+                    track_frames: track.len() as u64,
+                    track_rms_m: rms(&track),
+                    located_frames: located.len() as u64,
+                    located_rms_m: rms(&located),
+                };
+                (name.to_string(), figures)
+            })
+            .collect(),
         hold_jitter_rad: rms(&jitter),
     })
 }
