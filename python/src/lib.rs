@@ -50,6 +50,11 @@ fn panic_text(payload: Box<dyn std::any::Any + Send>) -> String {
         .unwrap_or_else(|| "a panic without a message".into())
 }
 
+/// The message of a panic on a `Sim`'s thread, once one happened.
+fn panic_message(slot: &Mutex<Option<String>>) -> Option<String> {
+    slot.lock().ok().and_then(|p| p.clone())
+}
+
 /// A run error as the Python exception a user expects: missing files as `FileNotFoundError`,
 /// bad input as `ValueError`, each with the command line's one-line message.
 fn py_error(error: RunError) -> PyErr {
@@ -130,7 +135,7 @@ impl Sim {
 
     /// The error of a `Sim` that was closed or broke.
     fn unusable(&self) -> PyErr {
-        match self.panicked.lock().ok().and_then(|p| p.clone()) {
+        match panic_message(&self.panicked) {
             Some(message) => PyRuntimeError::new_err(format!(
                 "this Sim broke earlier (armsight panicked: {message}) and can no longer be used"
             )),
@@ -144,12 +149,8 @@ impl Sim {
         if let Some(thread) = self.thread.take() {
             let _ = thread.join();
         }
-        let message = self
-            .panicked
-            .lock()
-            .ok()
-            .and_then(|p| p.clone())
-            .unwrap_or_else(|| "the simulation thread ended".into());
+        let message =
+            panic_message(&self.panicked).unwrap_or_else(|| "the simulation thread ended".into());
         PyRuntimeError::new_err(format!(
             "armsight panicked: {message}; this Sim can no longer be used"
         ))
@@ -296,10 +297,7 @@ impl Sim {
             }
             Err(_) => {
                 let _ = thread.join();
-                let message = panicked
-                    .lock()
-                    .ok()
-                    .and_then(|p| p.clone())
+                let message = panic_message(&panicked)
                     .unwrap_or_else(|| "the simulation thread ended".into());
                 Err(PyRuntimeError::new_err(format!(
                     "armsight panicked while building the simulation: {message}"
@@ -408,9 +406,7 @@ impl Sim {
     /// `cameraK_NNNNNN.png`), or None before the first; it counts from 0 at each reset.
     #[getter]
     fn frame(&mut self, py: Python<'_>) -> PyResult<Option<u64>> {
-        self.call(py, false, |s| {
-            Ok(s.newest_frames().and_then(|p| p.first()).map(|f| f.frame))
-        })
+        self.call(py, false, |s| Ok(s.newest_frame().map(|(frame, _)| frame)))
     }
 
     /// Frame pairs estimated since the start (or the last reset).
@@ -422,9 +418,7 @@ impl Sim {
     /// Sim time (s) the newest frame pair shows, or None before the first.
     #[getter]
     fn frame_time(&mut self, py: Python<'_>) -> PyResult<Option<f64>> {
-        self.call(py, false, |s| {
-            Ok(s.newest_frames().and_then(|p| p.first()).map(|f| f.time))
-        })
+        self.call(py, false, |s| Ok(s.newest_frame().map(|(_, time)| time)))
     }
 
     /// Starts the scenario again from its beginning.
@@ -541,13 +535,9 @@ impl Sim {
         let row = self.call(py, false, move |s| {
             let at = match time {
                 Some(t) => t,
-                None => s
-                    .newest_frames()
-                    .and_then(|p| p.first())
-                    .map(|f| f.time)
-                    .ok_or_else(|| {
-                        RunError::Input("no frame pair yet: call step_frame() first".into())
-                    })?,
+                None => s.newest_frame().map(|(_, time)| time).ok_or_else(|| {
+                    RunError::Input("no frame pair yet: call step_frame() first".into())
+                })?,
             };
             s.row_at(at).cloned().ok_or_else(|| {
                 RunError::Input(format!(

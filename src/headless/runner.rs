@@ -176,18 +176,11 @@ pub fn run(options: &RunOptions) -> Result<Summary, RunError> {
     if options.save_frames == Some(0) {
         return Err(RunError::SaveEvery);
     }
-    if scenario.is_controlled() && !options.capture {
-        return Err(RunError::NeedsCapture(scenario.name.clone()));
-    }
-    make_dir(&options.out)?;
-    let frames_dir = options.out.join("frames");
-    if options.save_frames.is_some() {
-        make_dir(&frames_dir)?;
-    }
     let steps = scenario.steps_for(duration);
     let has_target = scenario.target.is_some();
 
     let started = Instant::now();
+    // The stepper refuses what cannot run before anything is written.
     let mut sim = Stepper::with(
         robot.clone(),
         scenario,
@@ -199,6 +192,11 @@ pub fn run(options: &RunOptions) -> Result<Summary, RunError> {
             keep_rows: None,
         },
     )?;
+    make_dir(&options.out)?;
+    let frames_dir = options.out.join("frames");
+    if options.save_frames.is_some() {
+        make_dir(&frames_dir)?;
+    }
     let camera_names = sim.camera_names().to_vec();
     let mut frames = FrameSaver {
         every: options.save_frames,

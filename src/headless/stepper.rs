@@ -265,6 +265,12 @@ impl Stepper {
         self.recent.last().map(Vec::as_slice)
     }
 
+    /// The newest frame pair's number and the sim time (s) it shows.
+    pub fn newest_frame(&self) -> Option<(u64, f64)> {
+        let frame = self.newest_frames()?.first()?;
+        Some((frame.frame, frame.time))
+    }
+
     /// The frame pairs the last step handed on, oldest first (empty if it handed on none).
     pub fn fresh_frames(&self) -> &[Vec<CpuFrame>] {
         &self.recent[self.recent.len() - self.fresh..]
@@ -430,13 +436,11 @@ impl Stepper {
     /// The row recorded at the capture instant `time` (s), while it is kept (see
     /// [`SimOptions::keep_rows`]).
     pub fn row_at(&self, time: f64) -> Option<&RecordRow> {
-        let record = self.app.world().resource::<RunRecord>();
-        let dt = self.clock().dt;
-        record
-            .rows
-            .iter()
-            .rev()
-            .find(|r| (r.time - time).abs() < dt / 2.0)
+        let half_step = self.clock().dt / 2.0;
+        self.app
+            .world()
+            .resource::<RunRecord>()
+            .row_at(time, half_step)
     }
 
     /// Per camera and marker, what the newest estimate saw.

@@ -157,9 +157,7 @@ impl CaptureQueue {
     /// Whether cameras still warming up hold sim time short of `step`: it would reach the first
     /// capture instant after the clock's.
     pub fn warming_holds(&self, clock: &SimClock, step: u64) -> bool {
-        let next_capture =
-            clock.step + clock.steps_per_capture - clock.step % clock.steps_per_capture;
-        self.warming_up && step >= next_capture
+        self.warming_up && step >= clock.step + clock.steps_to_capture()
     }
 
     /// Whether a frame pair due at the Capture stage of physics step `step` (see

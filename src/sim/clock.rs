@@ -34,6 +34,11 @@ impl SimClock {
         self.step.is_multiple_of(self.steps_per_capture)
     }
 
+    /// Physics steps from now to the next capture instant (1 to `steps_per_capture`).
+    pub fn steps_to_capture(&self) -> u64 {
+        self.steps_per_capture - self.step % self.steps_per_capture
+    }
+
     /// Whether the next step ends on a capture instant.
     pub fn next_is_capture_step(&self) -> bool {
         (self.step + 1).is_multiple_of(self.steps_per_capture)

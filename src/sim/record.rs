@@ -48,11 +48,16 @@ impl RunRecord {
         rows
     }
 
-    fn row_at(&mut self, time: f64) -> Option<&mut RecordRow> {
+    /// Where among the newest rows the row recorded within `within` s of `time` is.
+    fn index_at(&self, time: f64, within: f64) -> Option<usize> {
         self.rows
-            .iter_mut()
-            .rev()
-            .find(|r| (r.time - time).abs() < 1e-9)
+            .iter()
+            .rposition(|r| (r.time - time).abs() < within)
+    }
+
+    /// The row recorded within `within` s of `time`, while it is among the newest rows.
+    pub fn row_at(&self, time: f64, within: f64) -> Option<&RecordRow> {
+        self.index_at(time, within).map(|i| &self.rows[i])
     }
 
     /// Files an estimate (and the target seen) with the row of its frames' time (frames arrive
@@ -63,7 +68,8 @@ impl RunRecord {
         estimate: &JointEstimate,
         target: Option<&TargetObservation>,
     ) {
-        if let Some(row) = self.row_at(time) {
+        if let Some(i) = self.index_at(time, 1e-9) {
+            let row = &mut self.rows[i];
             row.estimate = Some(estimate.clone());
             row.target_seen = target.cloned();
         }

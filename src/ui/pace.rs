@@ -88,7 +88,7 @@ pub fn steps_for(
     clock: &SimClock,
     queue: Option<&CaptureQueue>,
 ) -> u64 {
-    let to_capture = clock.steps_per_capture - clock.step % clock.steps_per_capture;
+    let to_capture = clock.steps_to_capture();
     let mut steps = if pace.paused {
         match pace.step {
             Some(Step::Capture) => to_capture,
