@@ -41,6 +41,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         verbose: false,
         capture: true,
         save_frames: None,
+        recording: None,
     })?;
     println!(
         "{}: {:.1} sim s in {:.1} wall s, {} frame pairs",

@@ -6,6 +6,7 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 use armsight::headless::{self, RunOptions};
+use armsight::recording::{Profile, RecordingError, RecordingOptions};
 use armsight::report;
 use armsight::robot::query;
 use armsight::scenario::{DEFAULT_SCENARIO, Scenario};
@@ -41,6 +42,31 @@ enum Command {
         #[arg(long, default_value = "out/window")]
         out: PathBuf,
     },
+    /// Open the window on a recording (`armsight run ... --mcap FILE`): a timeline, play / pause,
+    /// rate, frame steps, loop; the 3D view, camera panes, readout and plots drawn from the file.
+    Replay {
+        /// The MCAP file.
+        file: PathBuf,
+        /// Start paused at this sim time (s) instead of playing from the start.
+        #[arg(long, value_name = "S", allow_hyphen_values = true)]
+        at: Option<f64>,
+        /// Sim seconds per wall second: 0.25, 0.5, 1, 2 or 4.
+        #[arg(long, default_value_t = 1.0)]
+        rate: f64,
+        /// Start again at the end.
+        #[arg(long = "loop")]
+        looping: bool,
+        /// Close the window after this many wall seconds (after the screenshot, if asked),
+        /// printing the instant shown and its joints.
+        #[arg(long, value_name = "S")]
+        exit_after: Option<f64>,
+        /// Save a screenshot of the window here when it closes (with --exit-after).
+        #[arg(long, value_name = "FILE")]
+        screenshot: Option<PathBuf>,
+        /// Folder for screenshots (F12).
+        #[arg(long, default_value = "out/window")]
+        out: PathBuf,
+    },
     /// Run a scenario headless and write timeseries.csv and summary.json.
     Run {
         /// A built-in scenario name (vision1, vision2, all4, fk-check, ik-follow) or a scenario file.
@@ -66,6 +92,19 @@ enum Command {
         /// Write every N-th camera frame pair as PNG into DIR/frames/.
         #[arg(long, value_name = "N")]
         save_frames: Option<u64>,
+        /// Record the run into this MCAP file (for Foxglove, Rerun, ros2 bag play).
+        #[arg(long, value_name = "FILE")]
+        mcap: Option<PathBuf>,
+        /// The recording's schemas: foxglove (Foxglove's own) or ros2 (ROS 2 messages, CDR).
+        #[arg(long, value_name = "PROFILE", default_value = "foxglove")]
+        mcap_profile: String,
+        /// Keep the images of every N-th frame pair only (every other channel keeps all).
+        #[arg(long, value_name = "N", default_value_t = 1)]
+        mcap_images_every: u64,
+        /// Serve the run live to the Foxglove app over WebSocket, on ADDR (host:port).
+        #[arg(long, value_name = "ADDR", num_args = 0..=1,
+              default_missing_value = armsight::recording::DEFAULT_LIVE_ADDRESS)]
+        foxglove: Option<String>,
     },
     /// Draw random scenarios (joint sines within the limits, held poses, target paths of every
     /// kind) from a seed, run each headless, and write DIR/sweep.csv (a row of figures per
@@ -179,6 +218,25 @@ pub fn main() -> ExitCode {
                 out,
             },
         ),
+        Command::Replay {
+            file,
+            at,
+            rate,
+            looping,
+            exit_after,
+            screenshot,
+            out,
+        } => replay(
+            &file,
+            at,
+            rate,
+            looping,
+            armsight::ui::display::WindowOptions {
+                exit_after,
+                screenshot,
+                out,
+            },
+        ),
         Command::Run {
             scenario,
             duration,
@@ -188,15 +246,22 @@ pub fn main() -> ExitCode {
             verbose,
             no_capture,
             save_frames,
-        } => run(RunOptions {
-            scenario,
-            duration,
-            out,
-            robot,
-            progress: !quiet,
-            verbose,
-            capture: !no_capture,
-            save_frames,
+            mcap,
+            mcap_profile,
+            mcap_images_every,
+            foxglove,
+        } => recording(mcap, &mcap_profile, mcap_images_every, foxglove).and_then(|recording| {
+            run(RunOptions {
+                scenario,
+                duration,
+                out,
+                robot,
+                progress: !quiet,
+                verbose,
+                capture: !no_capture,
+                save_frames,
+                recording,
+            })
         }),
         Command::Sweep {
             count,
@@ -239,11 +304,45 @@ pub fn main() -> ExitCode {
     }
 }
 
-fn view(
-    scenario: &str,
-    robot: Option<PathBuf>,
+fn replay(
+    file: &std::path::Path,
+    at: Option<f64>,
+    rate: f64,
+    looping: bool,
     options: armsight::ui::display::WindowOptions,
 ) -> Result<(), String> {
+    use armsight::ui::replay::{RATES, Replay, replay_app};
+    if !RATES.contains(&rate) {
+        return Err(format!(
+            "--rate must be one of 0.25, 0.5, 1, 2, 4; got {rate}"
+        ));
+    }
+    let recording = armsight::recording::read::Recording::read(file).map_err(|e| e.to_string())?;
+    let (start, end) = recording.span();
+    if let Some(t) = at
+        && !(t.is_finite() && (start..=end).contains(&t))
+    {
+        return Err(format!(
+            "--at {t}: the recording runs from {start:.3} s to {end:.3} s"
+        ));
+    }
+    window_checks(&options)?;
+    let robot = armsight::robot::RobotDescription::default_robot();
+    let scenario = Scenario::resolve(DEFAULT_SCENARIO, &robot).map_err(|e| e.to_string())?;
+    let mut app = replay_app(recording, robot, scenario, options);
+    let mut replay = app.world_mut().resource_mut::<Replay>();
+    replay.rate = rate;
+    replay.looping = looping;
+    if let Some(t) = at {
+        replay.time = t;
+        replay.playing = false;
+    }
+    app.run();
+    Ok(())
+}
+
+/// What `view` and `replay` check before they open a window.
+fn window_checks(options: &armsight::ui::display::WindowOptions) -> Result<(), String> {
     if let Some(s) = options.exit_after
         && !(s.is_finite() && s > 0.0)
     {
@@ -264,6 +363,15 @@ fn view(
                 .into(),
         );
     }
+    Ok(())
+}
+
+fn view(
+    scenario: &str,
+    robot: Option<PathBuf>,
+    options: armsight::ui::display::WindowOptions,
+) -> Result<(), String> {
+    window_checks(&options)?;
     let robot = headless::load_robot(robot.as_deref()).map_err(|e| e.to_string())?;
     let scenario = Scenario::resolve(scenario, &robot).map_err(|e| e.to_string())?;
     armsight::ui::window_app(robot, scenario, options).run();
@@ -279,6 +387,27 @@ fn no_device_select() {
         // SAFETY: called before any app is built, while no other thread runs.
         unsafe { std::env::set_var("NODEVICE_SELECT", "1") };
     }
+}
+
+/// The recording `armsight run` was asked for, if any.
+fn recording(
+    mcap: Option<PathBuf>,
+    profile: &str,
+    images_every: u64,
+    live: Option<String>,
+) -> Result<Option<RecordingOptions>, String> {
+    let profile = Profile::parse(profile).map_err(|e| e.to_string())?;
+    if images_every == 0 {
+        return Err(RecordingError::ImagesEvery.to_string());
+    }
+    Ok(
+        (mcap.is_some() || live.is_some()).then_some(RecordingOptions {
+            mcap,
+            profile,
+            images_every,
+            live,
+        }),
+    )
 }
 
 fn run(options: RunOptions) -> Result<(), String> {

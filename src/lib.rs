@@ -15,6 +15,8 @@ pub mod vision;
 
 #[cfg(not(target_arch = "wasm32"))]
 pub mod headless;
+#[cfg(not(target_arch = "wasm32"))]
+pub mod recording;
 pub mod report;
 pub mod rng;
 #[cfg(not(target_arch = "wasm32"))]

@@ -511,6 +511,7 @@ pub fn run(options: &SweepOptions) -> Result<Vec<SweepRow>, SweepError> {
             verbose: false,
             capture: true,
             save_frames: None,
+            recording: None,
         })
         .map_err(|source| SweepError::Run { index, source })?;
         let row = SweepRow::of(index, &kind, &summary);

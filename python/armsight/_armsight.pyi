@@ -143,6 +143,25 @@ class Sim:
     @property
     def frame_time(self) -> Optional[float]:
         """Sim time (s) the newest frame pair shows, or None before the first."""
+    def record(
+        self,
+        path: Optional[_PathLike] = None,
+        profile: Literal["foxglove", "ros2"] = "foxglove",
+        images_every: int = 1,
+        live: Optional[str] = None,
+    ) -> None:
+        """Records the run from now on into an MCAP file (replaced if it exists): Foxglove's
+        schemas (``profile="foxglove"``) or ROS 2's (``"ros2"``), the images of every
+        ``images_every``-th frame pair; ``live="host:port"`` also serves it to the Foxglove app.
+        A reset ends the recording."""
+    def stop_recording(self) -> Optional[str]:
+        """Ends the recording, writing what is left; returns the file's path (None if none)."""
+    @property
+    def recording(self) -> bool:
+        """Whether a recording is in progress."""
+    @property
+    def live_port(self) -> Optional[int]:
+        """The live server's port while one serves (see ``record(live=...)``)."""
     def reset(self) -> None:
         """Starts the scenario again from its beginning: the same images and numbers again."""
     def step(self, n: int = 1) -> None:

@@ -12,6 +12,7 @@ use std::time::Duration;
 
 use armsight::data_file::DataFileError;
 use armsight::headless::{self, RunError, SimOptions, Stepper};
+use armsight::recording::{Profile, RecordingError, RecordingOptions};
 use armsight::robot::query;
 use armsight::scenario::ScenarioError;
 use numpy::{PyArray1, PyArrayMethods};
@@ -71,7 +72,10 @@ fn py_error(error: RunError) -> PyErr {
         }
         RunError::Stopped => PyKeyboardInterrupt::new_err(message),
         RunError::NoFrame(_) => PyRuntimeError::new_err(message),
-        RunError::OutDir { .. } | RunError::Report(_) | RunError::Frame { .. } => {
+        RunError::OutDir { .. }
+        | RunError::Report(_)
+        | RunError::Frame { .. }
+        | RunError::Recording(RecordingError::File { .. } | RecordingError::Foxglove { .. }) => {
             PyOSError::new_err(message)
         }
         _ => PyValueError::new_err(message),
@@ -419,6 +423,60 @@ impl Sim {
     #[getter]
     fn frame_time(&mut self, py: Python<'_>) -> PyResult<Option<f64>> {
         self.call(py, false, |s| Ok(s.newest_frame().map(|(_, time)| time)))
+    }
+
+    /// Records the run from now on into an MCAP file (replaced if it exists): Foxglove's schemas
+    /// (`profile="foxglove"`) or ROS 2's (`"ros2"`), the images of every `images_every`-th frame
+    /// pair; `live="host:port"` also serves it to the Foxglove app. A reset ends the recording.
+    #[pyo3(signature = (path = None, profile = "foxglove", images_every = 1, live = None))]
+    fn record(
+        &mut self,
+        py: Python<'_>,
+        path: Option<&Bound<'_, PyAny>>,
+        profile: &str,
+        images_every: i64,
+        live: Option<String>,
+    ) -> PyResult<()> {
+        let mcap = path
+            .map(|p| path_text(p, "path"))
+            .transpose()?
+            .map(PathBuf::from);
+        if mcap.is_none() && live.is_none() {
+            return Err(PyValueError::new_err(
+                "record() needs a path, a live address, or both",
+            ));
+        }
+        let profile = Profile::parse(profile).map_err(|e| PyValueError::new_err(e.to_string()))?;
+        if images_every < 1 {
+            return Err(PyValueError::new_err(format!(
+                "images_every must be at least 1, got {images_every}"
+            )));
+        }
+        let options = RecordingOptions {
+            mcap,
+            profile,
+            images_every: images_every as u64,
+            live,
+        };
+        self.call(py, false, move |s| s.record(&options))
+    }
+
+    /// Ends the recording, writing what is left; returns the file's path (None if none).
+    fn stop_recording(&mut self, py: Python<'_>) -> PyResult<Option<String>> {
+        let path = self.call(py, false, |s| s.stop_recording(None))?;
+        Ok(path.map(|p| p.to_string_lossy().into_owned()))
+    }
+
+    /// Whether a recording is in progress.
+    #[getter]
+    fn recording(&mut self, py: Python<'_>) -> PyResult<bool> {
+        self.call(py, false, |s| Ok(s.is_recording()))
+    }
+
+    /// The live server's port while one serves (see `record(live=...)`).
+    #[getter]
+    fn live_port(&mut self, py: Python<'_>) -> PyResult<Option<u16>> {
+        self.call(py, false, |s| Ok(s.live_port()))
     }
 
     /// Starts the scenario again from its beginning.

@@ -3,6 +3,7 @@
 
 use std::path::PathBuf;
 
+use crate::recording::RecordingError;
 use crate::report::ReportError;
 use crate::robot::DescriptionError;
 use crate::scenario::{MAX_DURATION_S, ScenarioError};
@@ -56,4 +57,7 @@ pub enum RunError {
         /// What went wrong.
         message: String,
     },
+    /// A recording could not start or be written.
+    #[error(transparent)]
+    Recording(#[from] RecordingError),
 }

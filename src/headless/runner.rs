@@ -12,6 +12,7 @@ use bevy::prelude::*;
 use super::app::{load_robot, save_frame};
 use super::error::RunError;
 use super::stepper::{SimOptions, Stepper};
+use crate::recording::RecordingOptions;
 use crate::report::csv::TimeseriesWriter;
 use crate::report::record::SettledRows;
 use crate::report::{ReportError, RunData, RunFacts, Summary, Timing};
@@ -41,6 +42,8 @@ pub struct RunOptions {
     pub capture: bool,
     /// Write every N-th frame pair as PNG into `out/frames/`.
     pub save_frames: Option<u64>,
+    /// Record the run (an MCAP file, a live server), if asked.
+    pub recording: Option<RecordingOptions>,
 }
 
 /// Set when SIGINT or SIGTERM arrives (see [`stop_on_signals`]): the run in progress ends at its
@@ -192,6 +195,9 @@ pub fn run(options: &RunOptions) -> Result<Summary, RunError> {
             keep_rows: None,
         },
     )?;
+    if let Some(recording) = &options.recording {
+        sim.record(recording)?;
+    }
     make_dir(&options.out)?;
     let frames_dir = options.out.join("frames");
     if options.save_frames.is_some() {
@@ -239,7 +245,12 @@ pub fn run(options: &RunOptions) -> Result<Summary, RunError> {
         return Err(e);
     }
     let wall_s = started.elapsed().as_secs_f64();
-    report(&sim, spilled, interrupted, wall_s, &options.out)
+    let summary = report(&sim, spilled, interrupted, wall_s, &options.out)?;
+    if sim.is_recording() {
+        let json = serde_json::to_string_pretty(&summary).expect("a summary prints as JSON");
+        sim.stop_recording(Some(&json))?;
+    }
+    Ok(summary)
 }
 
 /// Makes a folder (and its parents).

@@ -16,6 +16,7 @@ use super::error::RunError;
 use crate::app::Stages;
 use crate::estimate::target::TargetObservation;
 use crate::estimate::{JointEstimate, Visibility, end_effector_from_images};
+use crate::recording::{Recorder, RecordingOptions, RecordingSetup};
 use crate::report::RecordRow;
 use crate::robot::RobotDescription;
 use crate::scenario::Scenario;
@@ -106,6 +107,8 @@ pub struct Stepper {
     /// How many of `recent` the last step handed on (0: none, `recent` is older).
     fresh: usize,
     stop: Arc<AtomicBool>,
+    /// The recording in progress (see [`Stepper::record`]).
+    recorder: Option<Recorder>,
 }
 
 impl Stepper {
@@ -149,6 +152,7 @@ impl Stepper {
             recent: Vec::new(),
             fresh: 0,
             stop: Arc::new(AtomicBool::new(false)),
+            recorder: None,
         })
     }
 
@@ -161,6 +165,10 @@ impl Stepper {
     /// Starts another scenario on the same robot and cameras, as the window's scenario picker
     /// does (its timestep and capture rate too); [`Stepper::reset`] then starts it again.
     pub fn restart(&mut self, scenario: Scenario) {
+        // A recording is of one run: it ends here, whole.
+        if let Some(recorder) = self.recorder.take() {
+            let _ = recorder.finish(None);
+        }
         restart(self.app.world_mut(), scenario.clone());
         let step = Duration::from_secs_f64(scenario.timestep());
         self.app
@@ -185,7 +193,81 @@ impl Stepper {
         if !pairs.is_empty() {
             self.recent = pairs;
         }
+        if let Some(recorder) = &mut self.recorder {
+            for pair in &self.recent[self.recent.len() - self.fresh..] {
+                recorder.images(pair);
+            }
+        }
+        self.record_rows(false);
         self.fresh
+    }
+
+    /// Starts recording the run from this step on (see [`RecordingOptions`]): every frame pair's
+    /// images as they are handed on, every row once its estimate is filed. A reset or a restart
+    /// ends the recording.
+    pub fn record(&mut self, options: &RecordingOptions) -> Result<(), RunError> {
+        if let Some(recorder) = self.recorder.take() {
+            recorder.finish(None)?;
+        }
+        let setup = RecordingSetup {
+            robot: self.robot.clone(),
+            scenario: self.scenario.clone(),
+            cameras: self
+                .camera_names
+                .iter()
+                .cloned()
+                .zip(self.cameras())
+                .collect(),
+        };
+        let mut recorder = Recorder::start(options, setup)?;
+        // Rows already recorded before this step are not the recording's.
+        recorder.last_row_time = self
+            .app
+            .world()
+            .resource::<RunRecord>()
+            .rows
+            .last()
+            .map_or(f64::NEG_INFINITY, |r| r.time);
+        self.recorder = Some(recorder);
+        Ok(())
+    }
+
+    /// Whether a recording is in progress.
+    pub fn is_recording(&self) -> bool {
+        self.recorder.is_some()
+    }
+
+    /// The live server's port, while one serves (see [`RecordingOptions::live`]).
+    pub fn live_port(&self) -> Option<u16> {
+        self.recorder.as_ref().and_then(Recorder::live_port)
+    }
+
+    /// Ends the recording: the rows still waiting for estimates are written as they are, then
+    /// `summary` (JSON) as an attachment; returns the file's path (`None` if nothing recorded
+    /// to a file).
+    pub fn stop_recording(&mut self, summary: Option<&str>) -> Result<Option<PathBuf>, RunError> {
+        self.record_rows(true);
+        match self.recorder.take() {
+            Some(recorder) => Ok(recorder.finish(summary)?),
+            None => Ok(None),
+        }
+    }
+
+    /// Hands the recorder the rows whose estimates have been filed (with `all`, every row).
+    fn record_rows(&mut self, all: bool) {
+        let Some(recorder) = &mut self.recorder else {
+            return;
+        };
+        let clock = *self.app.world().resource::<SimClock>();
+        let rows = &self.app.world().resource::<RunRecord>().rows;
+        let start = rows.partition_point(|r| r.time <= recorder.last_row_time);
+        for row in &rows[start..] {
+            let row_step = (row.time / clock.dt).round() as u64;
+            if !all && self.capture && clock.handover_step(row_step) > clock.step {
+                break;
+            }
+            recorder.row(row);
+        }
     }
 
     /// A flag that, once set (from any thread), makes [`Stepper::step_n`] and
@@ -239,7 +321,11 @@ impl Stepper {
 
     /// Renders without advancing sim time until the frames in flight are back; returns them.
     pub fn drain(&mut self) -> Vec<Vec<CpuFrame>> {
-        drain_frames(&mut self.app, 100)
+        let pairs = drain_frames(&mut self.app, 100);
+        if let Some(recorder) = &mut self.recorder {
+            pairs.iter().for_each(|pair| recorder.images(pair));
+        }
+        pairs
     }
 
     /// The sim clock.

@@ -7,6 +7,8 @@ pub mod display;
 pub mod pace;
 #[cfg(not(target_arch = "wasm32"))]
 pub mod panes;
+#[cfg(not(target_arch = "wasm32"))]
+pub mod replay;
 pub mod seen;
 pub mod view;
 #[cfg(target_arch = "wasm32")]
