@@ -38,9 +38,16 @@ enum Command {
         /// Save a screenshot of the window here when it closes (with --exit-after).
         #[arg(long, value_name = "FILE")]
         screenshot: Option<PathBuf>,
-        /// Folder for screenshots (F12) and recorded camera frames.
+        /// Folder for screenshots (F12) and recordings.
         #[arg(long, default_value = "out/window")]
         out: PathBuf,
+        /// Serve the run live to the Foxglove app over WebSocket, on ADDR (host:port).
+        #[arg(long, value_name = "ADDR", num_args = 0..=1,
+              default_missing_value = armsight::recording::DEFAULT_LIVE_ADDRESS)]
+        foxglove: Option<String>,
+        /// Record the run from the start into this MCAP file (the panel's "record MCAP").
+        #[arg(long, value_name = "FILE")]
+        mcap: Option<PathBuf>,
     },
     /// Open the window on a recording (`armsight run ... --mcap FILE`): a timeline, play / pause,
     /// rate, frame steps, loop; the 3D view, camera panes, readout and plots drawn from the file.
@@ -202,6 +209,8 @@ pub fn main() -> ExitCode {
         exit_after: None,
         screenshot: None,
         out: PathBuf::from("out/window"),
+        foxglove: None,
+        mcap: None,
     }) {
         Command::View {
             scenario,
@@ -209,6 +218,8 @@ pub fn main() -> ExitCode {
             exit_after,
             screenshot,
             out,
+            foxglove,
+            mcap,
         } => view(
             &scenario,
             robot,
@@ -216,6 +227,8 @@ pub fn main() -> ExitCode {
                 exit_after,
                 screenshot,
                 out,
+                foxglove,
+                mcap,
             },
         ),
         Command::Replay {
@@ -235,6 +248,8 @@ pub fn main() -> ExitCode {
                 exit_after,
                 screenshot,
                 out,
+                foxglove: None,
+                mcap: None,
             },
         ),
         Command::Run {
@@ -372,6 +387,9 @@ fn view(
     options: armsight::ui::display::WindowOptions,
 ) -> Result<(), String> {
     window_checks(&options)?;
+    if let Some(address) = &options.foxglove {
+        armsight::recording::check_address(address).map_err(|e| e.to_string())?;
+    }
     let robot = headless::load_robot(robot.as_deref()).map_err(|e| e.to_string())?;
     let scenario = Scenario::resolve(scenario, &robot).map_err(|e| e.to_string())?;
     armsight::ui::window_app(robot, scenario, options).run();

@@ -76,7 +76,10 @@ fn csv_truth(csv: &Path, time: f64) -> Vec<f64> {
     for record in reader.records() {
         let record = record.unwrap();
         if (record[0].parse::<f64>().unwrap() - time).abs() < 1e-6 {
-            return columns.iter().map(|&c| record[c].parse().unwrap()).collect();
+            return columns
+                .iter()
+                .map(|&c| record[c].parse().unwrap())
+                .collect();
         }
     }
     panic!("no row at {time}");
@@ -142,7 +145,10 @@ fn replay_shows_at_an_instant_what_the_csv_says_there() {
         .flat_map(|y| (w * 3 / 10..w * 7 / 10).map(move |x| (x, y)))
         .filter(|&(x, y)| early.get_pixel(x, y) != late.get_pixel(x, y))
         .count();
-    assert!(differing > 2000, "{differing} pixels differ between 0.5 s and 2.5 s");
+    assert!(
+        differing > 2000,
+        "{differing} pixels differ between 0.5 s and 2.5 s"
+    );
     // Cut short (as by a kill), it replays up to where it ends: the span `--at` is checked
     // against ends early.
     let bytes = std::fs::read(&mcap).unwrap();

@@ -291,6 +291,23 @@ def test_rerun_finds_no_issue_and_converts_cameras_calibration_and_transforms(cl
         assert needed in text, f"{needed} not in rerun's conversion"
 
 
+def test_the_windows_recording_reads_back(cli, tmp_path):
+    if shutil.which("xvfb-run") is None and not os.environ.get("DISPLAY"):
+        pytest.skip("no display and no xvfb-run")
+    path = tmp_path / "window.mcap"
+    command = [str(cli), "view", "vision1", "--exit-after", "6", "--mcap", str(path),
+               "--out", str(tmp_path)]
+    if not os.environ.get("DISPLAY"):
+        command = ["xvfb-run", "-a", "-s", "-screen 0 1600x900x24", *command]
+    subprocess.run(command, check=True, capture_output=True, timeout=300)
+    got = messages(path, ProtobufDecoders())
+    assert set(got) == set(FOXGLOVE_CHANNELS)
+    joints = [t for _, t, _ in got["/joints"]]
+    assert len(joints) >= 30 and joints == sorted(joints)
+    # A frame pair at every capture instant, in the window too (it renders every one).
+    assert all(abs((b - a) - 1e9 / 30) < 1e3 for a, b in zip(joints, joints[1:]))
+
+
 def _frames(sock) -> list:
     """WebSocket frames until none comes for a while."""
     got = []
@@ -327,3 +344,36 @@ def test_live_server_advertises_every_channel_and_sends_each(tmp_path):
                     seen.add(subscription)
             assert seen == {s["id"] for s in subscriptions}
         sim.stop_recording()
+
+
+def test_a_slow_or_vanished_client_never_stalls_the_run():
+    websockets = pytest.importorskip("websockets.sync.client")
+    with armsight.Sim("vision2") as sim:
+        sim.step_frame()
+        started = time.perf_counter()
+        for _ in range(30):
+            sim.step_frame()
+        alone = time.perf_counter() - started
+        sim.record(live="127.0.0.1:0")
+        url = f"ws://127.0.0.1:{sim.live_port}"
+        # One client subscribes to everything and never reads; another goes mid-run.
+        with websockets.connect(url, subprotocols=["foxglove.sdk.v1"]) as slow, \
+                websockets.connect(url, subprotocols=["foxglove.sdk.v1"]) as gone:
+            for client in (slow, gone):
+                advertised = []
+                for frame in _frames(client):
+                    if isinstance(frame, str) and json.loads(frame)["op"] == "advertise":
+                        advertised += [c["id"] for c in json.loads(frame)["channels"]]
+                client.send(json.dumps({"op": "subscribe", "subscriptions": [
+                    {"id": i, "channelId": c} for i, c in enumerate(advertised)]}))
+            started = time.perf_counter()
+            for i in range(60):
+                sim.step_frame()
+                if i == 10:
+                    gone.socket.close()
+            served = (time.perf_counter() - started) / 2
+            sim.stop_recording()
+    print(f"30 frame pairs: {alone:.2f} s alone, {served:.2f} s while serving")
+    # A stall would be the server waiting on the client that never reads (its socket fills in a
+    # few frame pairs): the run would stop. The bound only tells a stall from a loaded machine.
+    assert served < 5 * alone + 5.0, f"{served:.2f} s served against {alone:.2f} s alone"

@@ -73,9 +73,10 @@ static LOG_SET: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::n
 
 /// Bevy's log in headless runs: warnings, less the ones a headless run on a software renderer
 /// expects (the renderer's "software rendering is slow", and bevy_time's warning about the render
-/// world's clock, which the main-world-only updates of [`step`] leave unsent). `RUST_LOG`
-/// replaces it.
-pub const QUIET_LOG: &str = "warn,bevy_render::renderer=error,bevy_time=error";
+/// world's clock, which the main-world-only updates of [`step`] leave unsent), and the live
+/// server's line for every client that goes away. `RUST_LOG` replaces it.
+pub const QUIET_LOG: &str =
+    "warn,bevy_render::renderer=error,bevy_time=error,foxglove::websocket::connected_client=off";
 
 /// A windowless app that runs `stages` of `scenario` with a renderer, one fixed step per
 /// `update()`, in sim time; `verbose` shows Bevy's info lines too (else [`QUIET_LOG`], less the

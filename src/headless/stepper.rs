@@ -258,16 +258,9 @@ impl Stepper {
         let Some(recorder) = &mut self.recorder else {
             return;
         };
-        let clock = *self.app.world().resource::<SimClock>();
+        let clock = self.app.world().resource::<SimClock>();
         let rows = &self.app.world().resource::<RunRecord>().rows;
-        let start = rows.partition_point(|r| r.time <= recorder.last_row_time);
-        for row in &rows[start..] {
-            let row_step = (row.time / clock.dt).round() as u64;
-            if !all && self.capture && clock.handover_step(row_step) > clock.step {
-                break;
-            }
-            recorder.row(row);
-        }
+        recorder.rows_due(rows, clock, self.capture && !all);
     }
 
     /// A flag that, once set (from any thread), makes [`Stepper::step_n`] and

@@ -23,6 +23,7 @@ use crate::report::RecordRow;
 use crate::robot::RobotDescription;
 use crate::scenario::Scenario;
 use crate::sim::capture::CpuFrame;
+use crate::sim::clock::SimClock;
 use crate::vision::CameraCalibration;
 pub use snapshot::Snapshot;
 
@@ -288,6 +289,19 @@ impl Recorder {
         }
     }
 
+    /// Hands over the rows not handed over yet (of `rows`, in time order) whose estimates have
+    /// been filed by this step; with `wait_for_estimates` false, every one.
+    pub fn rows_due(&mut self, rows: &[RecordRow], clock: &SimClock, wait_for_estimates: bool) {
+        let start = rows.partition_point(|r| r.time <= self.last_row_time);
+        for row in &rows[start..] {
+            let row_step = (row.time / clock.dt).round() as u64;
+            if wait_for_estimates && clock.handover_step(row_step) > clock.step {
+                break;
+            }
+            self.row(row);
+        }
+    }
+
     fn send(&mut self, job: Job) {
         // A worker that has gone (it panicked) is reported by `finish`.
         if let Some(jobs) = &self.jobs
@@ -378,6 +392,11 @@ fn work(
         }
     }
     mcap
+}
+
+/// Checks a live server's address (`host:port`) before anything starts.
+pub fn check_address(address: &str) -> Result<(), RecordingError> {
+    split_address(address).map(|_| ())
 }
 
 /// Splits `host:port`.

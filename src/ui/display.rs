@@ -42,6 +42,10 @@ pub struct WindowOptions {
     pub screenshot: Option<PathBuf>,
     /// Folder for F12's screenshots and the recorded camera frames.
     pub out: PathBuf,
+    /// Serve the run live to the Foxglove app on this address (`host:port`).
+    pub foxglove: Option<String>,
+    /// Record the run from the start into this MCAP file (as the panel's toggle does).
+    pub mcap: Option<PathBuf>,
 }
 
 /// The camera the panels are drawn through.

@@ -8,6 +8,8 @@ pub mod pace;
 #[cfg(not(target_arch = "wasm32"))]
 pub mod panes;
 #[cfg(not(target_arch = "wasm32"))]
+pub mod record;
+#[cfg(not(target_arch = "wasm32"))]
 pub mod replay;
 pub mod seen;
 pub mod view;

@@ -12,6 +12,7 @@ use super::display::{
 };
 use super::pace::{Pace, PaceStats, Step};
 use super::panes::{draw_shapes, live_plots};
+use super::record::{WindowRecording, WindowRecordingPlugin, restart_recordings, toggle_file};
 use super::seen::{
     History, Overlays, Seen, SeenPlugin, class_colours, forget_seen, overlay_shapes, pane_pixels,
 };
@@ -51,6 +52,10 @@ pub struct Panels {
 #[derive(Resource, Debug)]
 pub struct RestartRequest(pub Scenario);
 
+/// The panels asked to start or stop the MCAP recording.
+#[derive(Resource, Debug)]
+pub struct ToggleRecording;
+
 /// The egui textures of the camera panes: (version shown, texture) per camera.
 #[derive(Default)]
 struct PaneTextures {
@@ -63,6 +68,9 @@ pub struct PanelsPlugin;
 
 impl Plugin for PanelsPlugin {
     fn build(&self, app: &mut App) {
+        let options = app.world().get_resource::<WindowOptions>();
+        let live = options.and_then(|o| o.foxglove.clone());
+        let file = options.and_then(|o| o.mcap.clone());
         // No bindless textures: the device has WebGL2's features (see `app::render_settings`).
         app.add_plugins(EguiPlugin {
             bindless_mode_array_size: None,
@@ -75,6 +83,7 @@ impl Plugin for PanelsPlugin {
         })
         .add_plugins(DisplayPlugin)
         .add_plugins(SeenPlugin)
+        .add_plugins(WindowRecordingPlugin { live, file })
         .add_systems(PostStartup, init_panels)
         .add_systems(
             FixedUpdate,
@@ -82,7 +91,7 @@ impl Plugin for PanelsPlugin {
                 .after(PipelineStage::Estimate)
                 .in_set(PipelineStage::Record),
         )
-        .add_systems(First, apply_restart)
+        .add_systems(First, (apply_restart, apply_toggle_recording))
         .add_systems(
             EguiPrimaryContextPass,
             (start_panels_clock, panels_ui, stop_panels_clock).chain(),
@@ -117,6 +126,19 @@ fn apply_restart(world: &mut World) {
     };
     restart(world, scenario);
     forget_seen(world);
+    restart_recordings(world);
+}
+
+/// Starts or stops the MCAP recording when the panels ask.
+fn apply_toggle_recording(world: &mut World) {
+    if world.remove_resource::<ToggleRecording>().is_none() {
+        return;
+    }
+    let out = world.resource::<WindowOptions>().out.clone();
+    let message = toggle_file(world, &out);
+    if let Some(mut panels) = world.get_resource_mut::<Panels>() {
+        panels.message = message;
+    }
 }
 
 /// While recording, writes each processed frame pair's camera images as PNG.
@@ -194,7 +216,11 @@ fn panels_ui(
     tracking: Option<Res<TargetTracking>>,
     (manual, by_hand): (Option<Res<JointOverride>>, Option<Res<TargetOverride>>),
     mut commands: Commands,
-    (options, mut display): (Res<WindowOptions>, ResMut<DisplayPace>),
+    (options, mut display, recording): (
+        Res<WindowOptions>,
+        ResMut<DisplayPace>,
+        Res<WindowRecording>,
+    ),
     mut textures: Local<PaneTextures>,
     mut view: Query<&mut Camera, With<OrbitCamera>>,
     window: Query<&Window, With<PrimaryWindow>>,
@@ -283,8 +309,20 @@ fn panels_ui(
                         String::new()
                     }
                 ));
-                ui.checkbox(&mut panels.recording, "● record frames")
+                ui.checkbox(&mut panels.recording, "record frames")
                     .on_hover_text(format!("every processed pair's images into {}", options.out.join("recording").display()));
+                let mut mcap = recording.file().is_some();
+                if ui
+                    .checkbox(&mut mcap, "record MCAP")
+                    .on_hover_text(format!("the run from now on into an MCAP file in {} (for Foxglove, Rerun, armsight replay)", options.out.display()))
+                    .changed()
+                {
+                    commands.insert_resource(ToggleRecording);
+                }
+                if let Some(port) = recording.live_port() {
+                    ui.label(format!("live on port {port}"))
+                        .on_hover_text("open ws://localhost:PORT in the Foxglove app");
+                }
                 if ui.button("help").on_hover_text("F1").clicked() {
                     panels.help = !panels.help;
                 }
