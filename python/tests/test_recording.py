@@ -9,6 +9,7 @@ import shutil
 import signal
 import struct
 import subprocess
+import sys
 import time
 
 import cv2
@@ -271,17 +272,32 @@ def test_a_killed_run_leaves_a_recording_readable_to_its_last_chunk(cli, tmp_pat
     print(f"killed run: {len(joints)} frame pairs readable, up to {joints[-1]:.2f} s; end: {ended!r}")
 
 
-@pytest.mark.skipif(shutil.which("rerun") is None, reason="rerun-sdk not installed")
+def rerun_command():
+    """Rerun's command line: beside this Python (a venv's), else on PATH."""
+    beside = pathlib.Path(sys.executable).parent / "rerun"
+    found = str(beside) if beside.is_file() else shutil.which("rerun")
+    if found is None:
+        if os.environ.get("ARMSIGHT_NEED_RERUN"):
+            pytest.fail("rerun-sdk is not installed: pip install './python[test,rerun]'")
+        pytest.skip("rerun-sdk not installed (pip install './python[rerun]')")
+    subprocess.run([found, "analytics", "disable"], capture_output=True, timeout=60)
+    return found
+
+
 def test_rerun_finds_no_issue_and_converts_cameras_calibration_and_transforms(cli, tmp_path):
+    rerun = rerun_command()
     run_recorded(cli, tmp_path, "vision1")
     path = tmp_path / "run.mcap"
-    check = subprocess.run(["rerun", "mcap", "check", str(path)], capture_output=True, text=True, timeout=300)
+    check = subprocess.run([rerun, "mcap", "check", str(path)], capture_output=True, text=True, timeout=300)
     print(check.stdout, check.stderr)
     assert check.returncode == 0, check.stdout + check.stderr
+    statuses = {line.split()[3]: line.split()[0] for line in check.stdout.splitlines()
+                if len(line.split()) >= 5 and line.split()[3] in FOXGLOVE_CHANNELS}
+    assert statuses == {topic: "ok" for topic in FOXGLOVE_CHANNELS}, check.stdout
     rrd = tmp_path / "run.rrd"
-    subprocess.run(["rerun", "mcap", "convert", str(path), "-o", str(rrd)], check=True,
+    subprocess.run([rerun, "mcap", "convert", str(path), "-o", str(rrd)], check=True,
                    capture_output=True, timeout=300)
-    printed = subprocess.run(["rerun", "rrd", "print", str(rrd)],
+    printed = subprocess.run([rerun, "rrd", "print", str(rrd)],
                              capture_output=True, text=True, timeout=300)
     text = printed.stdout + printed.stderr
     for camera in CAMERAS:

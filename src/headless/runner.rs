@@ -197,6 +197,11 @@ pub fn run(options: &RunOptions) -> Result<Summary, RunError> {
     )?;
     if let Some(recording) = &options.recording {
         sim.record(recording)?;
+        if let Some(port) = sim.live_port() {
+            eprintln!(
+                "armsight: serving the run live: open ws://localhost:{port} in the Foxglove app"
+            );
+        }
     }
     make_dir(&options.out)?;
     let frames_dir = options.out.join("frames");

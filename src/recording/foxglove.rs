@@ -10,16 +10,13 @@ use nalgebra::{Isometry3, Point3};
 use serde_json::{Value, json};
 use std::sync::Arc;
 
+use super::setup::{
+    ESTIMATE_PREFIX, RecordingSetup, WORLD, Writer, camera_pose, joint_names, nanos,
+};
 use super::snapshot::Snapshot;
-use super::{RecordingSetup, Writer, joint_names, nanos};
 use crate::estimate::Visibility;
 use crate::sim::capture::CpuFrame;
 use crate::vision::CameraCalibration as Calibration;
-
-/// The frame every position is in.
-pub const WORLD: &str = "world";
-/// The prefix of the estimated tree's frames.
-pub const ESTIMATE_PREFIX: &str = "estimate/";
 
 /// Per camera: its image, calibration and annotation channels.
 struct CameraChannels {
@@ -137,26 +134,17 @@ impl Channels {
     }
 }
 
-/// A frame's RGB pixels (into `rgb`, reused).
-pub fn rgb_of(frame: &CpuFrame, rgb: &mut Vec<u8>) {
-    rgb.resize(frame.rgba.len() / 4 * 3, 0);
-    for (out, pixel) in rgb.chunks_exact_mut(3).zip(frame.rgba.chunks_exact(4)) {
-        out.copy_from_slice(&pixel[..3]);
-    }
-}
-
-/// A frame's RGB pixels as PNG, fast to write (`scratch`: a buffer to reuse).
-pub fn png(frame: &CpuFrame, scratch: &mut Vec<u8>) -> Vec<u8> {
+/// A frame as PNG (RGBA, as rendered), fast to write.
+pub fn png(frame: &CpuFrame) -> Vec<u8> {
     use image::ImageEncoder;
     use image::codecs::png::{CompressionType, FilterType, PngEncoder};
-    rgb_of(frame, scratch);
-    let mut out = Vec::with_capacity(scratch.len() / 16);
+    let mut out = Vec::with_capacity(frame.rgba.len() / 64);
     PngEncoder::new_with_quality(&mut out, CompressionType::Fast, FilterType::Sub)
         .write_image(
-            scratch,
+            &frame.rgba,
             frame.width,
             frame.height,
-            image::ExtendedColorType::Rgb8,
+            image::ExtendedColorType::Rgba8,
         )
         .expect("an in-memory PNG of a whole frame");
     out
@@ -251,13 +239,6 @@ fn json_point(p: Option<[f64; 3]>) -> Value {
     p.map_or(Value::Null, |p| json!(p))
 }
 
-/// The camera's pose in the world: its optical frame (x right, y down, z forward).
-pub fn camera_pose(calibration: &Calibration) -> Isometry3<f64> {
-    let rotation =
-        nalgebra::UnitQuaternion::from_rotation_matrix(&calibration.world_to_camera).inverse();
-    Isometry3::from_parts(calibration.position.coords.into(), rotation)
-}
-
 /// The camera's intrinsic matrix, row major (pixel (i, j) has its centre at (i + 0.5, j + 0.5),
 /// as in the annotations).
 pub fn intrinsics(c: &Calibration) -> [f64; 9] {
@@ -265,7 +246,7 @@ pub fn intrinsics(c: &Calibration) -> [f64; 9] {
 }
 
 impl Writer for Channels {
-    fn images(&mut self, pair: &[CpuFrame], scratch: &mut Vec<u8>) {
+    fn images(&mut self, pair: &[CpuFrame], _scratch: &mut Vec<u8>) {
         for frame in pair {
             let Some(camera) = self.cameras.get(frame.camera) else {
                 continue;
@@ -275,7 +256,7 @@ impl Writer for Channels {
                 &CompressedImage {
                     timestamp: stamp(frame.time),
                     frame_id: camera.name.clone(),
-                    data: png(frame, scratch).into(),
+                    data: png(frame).into(),
                     format: "png".into(),
                 },
                 time,

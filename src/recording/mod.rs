@@ -6,12 +6,13 @@
 mod foxglove;
 pub mod read;
 mod ros2;
+mod setup;
 mod snapshot;
 
 use std::collections::BTreeMap;
 use std::io::BufWriter;
 use std::path::PathBuf;
-use std::sync::mpsc::{Receiver, Sender, SyncSender, channel, sync_channel};
+use std::sync::mpsc::{Receiver, SyncSender, sync_channel};
 use std::thread::JoinHandle;
 
 use ::foxglove::{
@@ -20,11 +21,10 @@ use ::foxglove::{
 };
 
 use crate::report::RecordRow;
-use crate::robot::RobotDescription;
-use crate::scenario::Scenario;
 use crate::sim::capture::CpuFrame;
 use crate::sim::clock::SimClock;
-use crate::vision::CameraCalibration;
+pub use setup::RecordingSetup;
+use setup::{Writer, joint_names};
 pub use snapshot::Snapshot;
 
 /// Which schemas a recording's channels use.
@@ -111,17 +111,6 @@ pub enum RecordingError {
     Worker,
 }
 
-/// What a recording knows of the run before it starts: the robot, the scenario, the cameras.
-#[derive(Clone, Debug)]
-pub struct RecordingSetup {
-    /// The robot.
-    pub robot: RobotDescription,
-    /// The scenario as loaded.
-    pub scenario: Scenario,
-    /// The cameras' names and calibrations, in rig order.
-    pub cameras: Vec<(String, CameraCalibration)>,
-}
-
 /// One thing for the worker to write.
 enum Job {
     /// A frame pair's images (a copy), at their instant.
@@ -132,14 +121,6 @@ enum Job {
     Flush,
 }
 
-/// Channels of one profile, written by the worker.
-trait Writer: Send {
-    /// Writes one frame pair's images (`scratch`: a buffer to reuse).
-    fn images(&mut self, pair: &[CpuFrame], scratch: &mut Vec<u8>);
-    /// Writes a row's channels.
-    fn row(&mut self, snapshot: &Snapshot);
-}
-
 /// Frame pairs and rows the pipeline may hand over before it waits for the worker.
 const QUEUE: usize = 8;
 
@@ -148,9 +129,6 @@ pub struct Recorder {
     path: Option<PathBuf>,
     live: Option<WebSocketServerHandle>,
     jobs: Option<SyncSender<Job>>,
-    /// Image buffers the worker is done with, for the next copies: a fresh 2.5 MB buffer per
-    /// image costs its page faults each time.
-    spare: Receiver<Vec<u8>>,
     worker: Option<JoinHandle<Option<McapWriterHandle<BufWriter<std::fs::File>>>>>,
     images_every: u64,
     /// The newest row written (s).
@@ -226,10 +204,9 @@ impl Recorder {
             server
         });
         let (jobs, queue) = sync_channel(QUEUE);
-        let (give_back, spare) = channel();
         let worker = std::thread::Builder::new()
             .name("armsight-recording".into())
-            .spawn(move || work(queue, give_back, writers, setup, mcap))
+            .spawn(move || work(queue, writers, setup, mcap))
             .map_err(|source| RecordingError::File {
                 file: options.mcap.clone().unwrap_or_default(),
                 source,
@@ -238,7 +215,6 @@ impl Recorder {
             path: options.mcap.clone(),
             live,
             jobs: Some(jobs),
-            spare,
             worker: Some(worker),
             images_every: options.images_every,
             last_row_time: f64::NEG_INFINITY,
@@ -257,24 +233,8 @@ impl Recorder {
             return;
         };
         if first.frame.is_multiple_of(self.images_every) {
-            let copies = pair
-                .iter()
-                .map(|frame| {
-                    let mut rgba = self.spare.try_recv().unwrap_or_default();
-                    rgba.clear();
-                    rgba.extend_from_slice(&frame.rgba);
-                    CpuFrame {
-                        camera: frame.camera,
-                        frame: frame.frame,
-                        time: frame.time,
-                        step: frame.step,
-                        width: frame.width,
-                        height: frame.height,
-                        rgba,
-                    }
-                })
-                .collect();
-            self.send(Job::Images(copies));
+            // The pixels are shared, not copied.
+            self.send(Job::Images(pair.to_vec()));
         }
     }
 
@@ -363,7 +323,6 @@ impl Drop for Recorder {
 /// The worker: writes every job to every profile's channels, in order.
 fn work(
     queue: Receiver<Job>,
-    give_back: Sender<Vec<u8>>,
     mut writers: Vec<Box<dyn Writer>>,
     setup: RecordingSetup,
     mcap: Option<McapWriterHandle<BufWriter<std::fs::File>>>,
@@ -372,14 +331,9 @@ fn work(
     let mut scratch = Vec::new();
     for job in queue {
         match job {
-            Job::Images(pair) => {
-                writers
-                    .iter_mut()
-                    .for_each(|w| w.images(&pair, &mut scratch));
-                for frame in pair {
-                    let _ = give_back.send(frame.rgba);
-                }
-            }
+            Job::Images(pair) => writers
+                .iter_mut()
+                .for_each(|w| w.images(&pair, &mut scratch)),
             Job::Row(row) => {
                 let snapshot = snapshots.next(&row);
                 writers.iter_mut().for_each(|w| w.row(&snapshot));
@@ -446,16 +400,6 @@ fn attach_setup(
     );
     metadata.insert("joints".into(), joint_names(&setup.robot).join(","));
     handle.write_metadata("armsight", metadata)
-}
-
-/// The joints' names, in joint order.
-fn joint_names(robot: &RobotDescription) -> Vec<String> {
-    robot.joints.iter().map(|j| j.name.clone()).collect()
-}
-
-/// Sim time (s) as a log time (ns).
-fn nanos(time: f64) -> u64 {
-    (time.max(0.0) * 1e9).round() as u64
 }
 
 /// RON text of the setup's parts.

@@ -119,7 +119,7 @@ pub enum ReadError {
 
 /// The time (ns) of a frame pair's time (s).
 pub fn nanos_of(time: f64) -> u64 {
-    super::nanos(time)
+    super::setup::nanos(time)
 }
 
 impl Recording {

@@ -7,9 +7,10 @@ use std::sync::Arc;
 use ::foxglove::{Context, PartialMetadata, RawChannel, Schema};
 use nalgebra::Isometry3;
 
-use super::foxglove::{ESTIMATE_PREFIX, WORLD, camera_pose};
+use super::setup::{
+    ESTIMATE_PREFIX, RecordingSetup, WORLD, Writer, camera_pose, joint_names, nanos,
+};
 use super::snapshot::Snapshot;
-use super::{RecordingSetup, Writer, joint_names, nanos};
 use crate::sim::capture::CpuFrame;
 use crate::vision::CameraCalibration as Calibration;
 

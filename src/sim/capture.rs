@@ -40,8 +40,9 @@ pub struct CpuFrame {
     pub width: u32,
     /// Height (px).
     pub height: u32,
-    /// RGBA8 pixels (sRGB), row by row from the top, rows unpadded: `width * height * 4` bytes.
-    pub rgba: Vec<u8>,
+    /// RGBA8 pixels (sRGB), row by row from the top, rows unpadded: `width * height * 4` bytes;
+    /// shared, so that a recording takes the frame without a copy.
+    pub rgba: std::sync::Arc<Vec<u8>>,
 }
 
 /// The cameras and their calibrations, derived from the same specs.
@@ -360,7 +361,7 @@ fn on_readback(
         step,
         width: spec.width,
         height: spec.height,
-        rgba,
+        rgba: rgba.into(),
     });
     pair_frames(&mut queue);
 }
@@ -450,7 +451,7 @@ mod tests {
             step: frame,
             width: 1,
             height: 1,
-            rgba: vec![0; 4],
+            rgba: vec![0; 4].into(),
         };
         let mut q = CaptureQueue {
             pending: vec![VecDeque::new(); 2],

@@ -353,7 +353,7 @@ mod tests {
             step: 0,
             width: 4,
             height: 4,
-            rgba,
+            rgba: rgba.into(),
         };
         let tinted = pane_pixels(&frame, 1, Some((&segmenter, &[[255, 10, 10]])));
         assert_eq!(&tinted[..4], &[255, 10, 10, 255]);
