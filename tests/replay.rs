@@ -1,6 +1,8 @@
 //! `armsight replay` on a recording of a short run, under Xvfb: at an instant it shows what the
 //! run's CSV says at that instant; bad files get one line.
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -43,21 +45,7 @@ fn replay_at(mcap: &Path, at: &str, shot: &Path) -> (String, image::RgbaImage) {
         "--out",
         shot.parent().unwrap().to_str().unwrap(),
     ];
-    let output = if std::env::var_os("DISPLAY").is_some() {
-        Command::new(BIN).args(args).output()
-    } else {
-        Command::new("xvfb-run")
-            .args(["-a", "-s", "-screen 0 1600x900x24", BIN])
-            .args(args)
-            .output()
-    }
-    .expect("the window runs (xvfb-run is installed by scripts/setup)");
-    let stdout = String::from_utf8_lossy(&output.stdout).into_owned();
-    assert!(
-        output.status.success(),
-        "{stdout}\n{}",
-        String::from_utf8_lossy(&output.stderr)
-    );
+    let stdout = common::on_display(&args);
     (stdout, image::open(shot).unwrap().to_rgba8())
 }
 

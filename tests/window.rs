@@ -1,5 +1,7 @@
 //! The window's logic without a window: joints and target by hand, stepping and speed.
 
+mod common;
+
 use armsight::app::{ArmsightPlugin, Stages};
 use armsight::robot::RobotDescription;
 use armsight::scenario::Scenario;
@@ -163,22 +165,7 @@ fn view_for(scenario: &str, seconds: &str) -> (String, image::RgbaImage) {
         "--out",
         dir.to_str().unwrap(),
     ];
-    let bin = env!("CARGO_BIN_EXE_armsight");
-    let output = if std::env::var_os("DISPLAY").is_some() {
-        std::process::Command::new(bin).args(args).output()
-    } else {
-        std::process::Command::new("xvfb-run")
-            .args(["-a", "-s", "-screen 0 1600x900x24", bin])
-            .args(args)
-            .output()
-    }
-    .expect("the window runs (xvfb-run is installed by scripts/setup)");
-    let stdout = String::from_utf8_lossy(&output.stdout).into_owned();
-    assert!(
-        output.status.success(),
-        "{stdout}\n{}",
-        String::from_utf8_lossy(&output.stderr)
-    );
+    let stdout = common::on_display(&args);
     let image = image::open(&shot)
         .unwrap_or_else(|e| panic!("{}: {e}", shot.display()))
         .to_rgba8();

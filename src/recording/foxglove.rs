@@ -10,9 +10,7 @@ use nalgebra::{Isometry3, Point3};
 use serde_json::{Value, json};
 use std::sync::Arc;
 
-use super::setup::{
-    ESTIMATE_PREFIX, RecordingSetup, WORLD, Writer, camera_pose, joint_names, nanos,
-};
+use super::setup::{FrameTree, RecordingSetup, WORLD, Writer, joint_names, nanos};
 use super::snapshot::Snapshot;
 use crate::estimate::Visibility;
 use crate::sim::capture::CpuFrame;
@@ -37,8 +35,7 @@ pub struct Channels {
     joints: Arc<RawChannel>,
     tracking: Arc<RawChannel>,
     joint_names: Vec<String>,
-    link_names: Vec<(String, String)>,
-    root: String,
+    tree: FrameTree,
     markers: Vec<(String, f64, [f64; 3])>,
     target_radius: f64,
 }
@@ -118,12 +115,7 @@ impl Channels {
             joints: json_channel(context, "/joints", joints_schema()),
             tracking: json_channel(context, "/tracking", tracking_schema()),
             joint_names: joint_names(robot),
-            link_names: robot
-                .joints
-                .iter()
-                .map(|j| (j.parent.clone(), j.child.clone()))
-                .collect(),
-            root: robot.root.clone(),
+            tree: FrameTree::new(setup),
             markers: robot
                 .markers
                 .iter()
@@ -331,25 +323,12 @@ impl Writer for Channels {
             camera.annotations.log_with_time(&annotations, time);
         }
         // Two trees: the arm as it is and as estimated; and the cameras.
-        let mut transforms = vec![transform(t, WORLD, &self.root, &s.root)];
-        for ((parent, child), pose) in self.link_names.iter().zip(&s.links) {
-            transforms.push(transform(t, parent, child, pose));
-        }
-        if let Some(links) = &s.estimated_links {
-            let estimated = |name: &str| format!("{ESTIMATE_PREFIX}{name}");
-            transforms.push(transform(t, WORLD, &estimated(&self.root), &s.root));
-            for ((parent, child), pose) in self.link_names.iter().zip(links) {
-                transforms.push(transform(t, &estimated(parent), &estimated(child), pose));
-            }
-        }
-        for camera in &self.cameras {
-            transforms.push(transform(
-                t,
-                WORLD,
-                &camera.name,
-                &camera_pose(&camera.calibration),
-            ));
-        }
+        let transforms = self
+            .tree
+            .edges(s)
+            .iter()
+            .map(|(parent, child, pose)| transform(t, parent, child, pose))
+            .collect();
         self.tf.log_with_time(&FrameTransforms { transforms }, time);
         // The scene: markers and target true and located, the arm, the path.
         let mut markers = entity(t, "markers");

@@ -7,9 +7,7 @@ use std::sync::Arc;
 use ::foxglove::{Context, PartialMetadata, RawChannel, Schema};
 use nalgebra::Isometry3;
 
-use super::setup::{
-    ESTIMATE_PREFIX, RecordingSetup, WORLD, Writer, camera_pose, joint_names, nanos,
-};
+use super::setup::{FrameTree, RecordingSetup, Writer, joint_names, nanos};
 use super::snapshot::Snapshot;
 use crate::sim::capture::CpuFrame;
 use crate::vision::CameraCalibration as Calibration;
@@ -168,8 +166,7 @@ pub struct Channels {
     commands: Vec<Arc<RawChannel>>,
     tf: Arc<RawChannel>,
     joint_names: Vec<String>,
-    link_names: Vec<(String, String)>,
-    root: String,
+    tree: FrameTree,
 }
 
 impl Channels {
@@ -227,12 +224,7 @@ impl Channels {
                 .collect(),
             tf: channel(context, "/tf", "tf2_msgs/msg/TFMessage", tf_schema()),
             joint_names,
-            link_names: robot
-                .joints
-                .iter()
-                .map(|j| (j.parent.clone(), j.child.clone()))
-                .collect(),
-            root: robot.root.clone(),
+            tree: FrameTree::new(setup),
         }
     }
 
@@ -332,21 +324,7 @@ impl Writer for Channels {
             m.f64(angle);
             log(channel, m, t);
         }
-        let mut frames: Vec<(String, String, Isometry3<f64>)> =
-            vec![(WORLD.into(), self.root.clone(), s.root)];
-        for ((parent, child), pose) in self.link_names.iter().zip(&s.links) {
-            frames.push((parent.clone(), child.clone(), *pose));
-        }
-        if let Some(links) = &s.estimated_links {
-            let estimated = |name: &str| format!("{ESTIMATE_PREFIX}{name}");
-            frames.push((WORLD.into(), estimated(&self.root), s.root));
-            for ((parent, child), pose) in self.link_names.iter().zip(links) {
-                frames.push((estimated(parent), estimated(child), *pose));
-            }
-        }
-        for (name, c, _, _) in &self.cameras {
-            frames.push((WORLD.into(), name.clone(), camera_pose(c)));
-        }
+        let frames = self.tree.edges(s);
         let mut m = Cdr::new(128 * frames.len());
         m.u32(frames.len() as u32);
         for (parent, child, pose) in &frames {

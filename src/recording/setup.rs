@@ -34,6 +34,55 @@ pub trait Writer: Send {
     fn row(&mut self, snapshot: &Snapshot);
 }
 
+/// The transforms every row sends: world -> root -> each link, the same prefixed for the
+/// estimated tree, and world -> each camera's optical frame.
+pub struct FrameTree {
+    /// Per joint: its parent and child link.
+    links: Vec<(String, String)>,
+    root: String,
+    cameras: Vec<(String, Isometry3<f64>)>,
+}
+
+impl FrameTree {
+    /// The tree of a run's robot and cameras.
+    pub fn new(setup: &RecordingSetup) -> Self {
+        Self {
+            links: setup
+                .robot
+                .joints
+                .iter()
+                .map(|j| (j.parent.clone(), j.child.clone()))
+                .collect(),
+            root: setup.robot.root.clone(),
+            cameras: setup
+                .cameras
+                .iter()
+                .map(|(name, c)| (name.clone(), camera_pose(c)))
+                .collect(),
+        }
+    }
+
+    /// (parent, child, child's pose in the parent) for a row: the true tree, the estimated one
+    /// when the row has an estimate, the cameras.
+    pub fn edges(&self, s: &Snapshot) -> Vec<(String, String, Isometry3<f64>)> {
+        let mut edges = vec![(WORLD.to_string(), self.root.clone(), s.root)];
+        for ((parent, child), pose) in self.links.iter().zip(&s.links) {
+            edges.push((parent.clone(), child.clone(), *pose));
+        }
+        if let Some(links) = &s.estimated_links {
+            let estimated = |name: &str| format!("{ESTIMATE_PREFIX}{name}");
+            edges.push((WORLD.to_string(), estimated(&self.root), s.root));
+            for ((parent, child), pose) in self.links.iter().zip(links) {
+                edges.push((estimated(parent), estimated(child), *pose));
+            }
+        }
+        for (name, pose) in &self.cameras {
+            edges.push((WORLD.to_string(), name.clone(), *pose));
+        }
+        edges
+    }
+}
+
 /// The joints' names, in joint order.
 pub fn joint_names(robot: &RobotDescription) -> Vec<String> {
     robot.joints.iter().map(|j| j.name.clone()).collect()

@@ -32,6 +32,31 @@ use view::ViewerPlugin;
 #[cfg(not(target_arch = "wasm32"))]
 const WINDOW_SYSTEM_LOG: &str = "winit::platform_impl::linux::x11=error";
 
+/// Bevy's plugins as every native window sets them.
+#[cfg(not(target_arch = "wasm32"))]
+pub fn native_window_plugins(
+    plugins: bevy::app::PluginGroupBuilder,
+) -> bevy::app::PluginGroupBuilder {
+    // Without pipelined rendering: on two cores the main world and the render world only contend,
+    // and the camera frames come back an update sooner.
+    plugins
+        .disable::<bevy::render::pipelined_rendering::PipelinedRenderingPlugin>()
+        .set(bevy::render::RenderPlugin {
+            render_creation: crate::app::render_settings().into(),
+            ..default()
+        })
+        // As quiet as a headless run, and colour only on a terminal (`RUST_LOG` for more).
+        .set(bevy::log::LogPlugin {
+            filter: format!(
+                "{},{},{WINDOW_SYSTEM_LOG}",
+                crate::headless::QUIET_LOG,
+                crate::app::UNUSED_PLUGIN_LOG
+            ),
+            fmt_layer: crate::headless::plain_log_lines,
+            ..default()
+        })
+}
+
 /// An app with a window that runs `scenario`, paced (see [`pace`]); natively with the panels of
 /// [`window`] (their options in `options`).
 pub fn window_app(
@@ -52,25 +77,8 @@ pub fn window_app(
             ..default()
         })
         .build();
-    // Without pipelined rendering: on two cores the main world and the render world only contend,
-    // and the camera frames come back an update sooner.
     #[cfg(not(target_arch = "wasm32"))]
-    let plugins = plugins
-        .disable::<bevy::render::pipelined_rendering::PipelinedRenderingPlugin>()
-        .set(bevy::render::RenderPlugin {
-            render_creation: crate::app::render_settings().into(),
-            ..default()
-        })
-        // As quiet as a headless run, and colour only on a terminal (`RUST_LOG` for more).
-        .set(bevy::log::LogPlugin {
-            filter: format!(
-                "{},{},{WINDOW_SYSTEM_LOG}",
-                crate::headless::QUIET_LOG,
-                crate::app::UNUSED_PLUGIN_LOG
-            ),
-            fmt_layer: crate::headless::plain_log_lines,
-            ..default()
-        });
+    let plugins = native_window_plugins(plugins);
     app.add_plugins(plugins)
         .add_plugins((
             ArmsightPlugin::new(robot, scenario),

@@ -1,11 +1,28 @@
 //! What the window's camera panes and plots draw with egui: the overlay shapes over a pane, and
 //! the live plots.
 
+use bevy::camera::Viewport;
+use bevy::prelude::{Camera, UVec2, Window};
 use bevy_egui::egui;
 use egui_plot::{Line, Plot, PlotPoints};
 
 use super::seen::{History, Rgb8, Sample, Shape};
 use crate::sim::model::ActiveScenario;
+
+/// Gives the 3D view the window less its panels (their sizes in logical px: left, top, right,
+/// bottom): fewer pixels to draw.
+pub fn fit_view(camera: &mut Camera, window: &Window, [left, top, right, bottom]: [f32; 4]) {
+    let scale = window.scale_factor();
+    let (x, y) = ((left * scale) as u32, (top * scale) as u32);
+    let (w, h) = (window.physical_width(), window.physical_height());
+    let width = w.saturating_sub(x + (right * scale) as u32).max(1);
+    let height = h.saturating_sub(y + (bottom * scale) as u32).max(1);
+    camera.viewport = Some(Viewport {
+        physical_position: UVec2::new(x.min(w - 1), y.min(h - 1)),
+        physical_size: UVec2::new(width, height),
+        ..Default::default()
+    });
+}
 
 /// Draws overlay shapes over a camera pane at `rect` (of an image `width` px wide).
 pub fn draw_shapes(painter: &egui::Painter, rect: egui::Rect, width: f32, shapes: &[Shape]) {

@@ -2,14 +2,13 @@
 //! timeline over sim time, play / pause, rate, a frame back and forward, loop; the 3D view, the
 //! camera panes with their overlays, the readout and the plots at the instant shown.
 
-use bevy::camera::Viewport;
 use bevy::prelude::*;
 use bevy::window::PrimaryWindow;
 use bevy_egui::{EguiContexts, EguiGlobalSettings, EguiPlugin, EguiPrimaryContextPass, egui};
 
 use super::display::{DisplayPace, DisplayPlugin, WindowOptions, take_screenshot};
 use super::pace::Pace;
-use super::panes::{draw_shapes, live_plots};
+use super::panes::{draw_shapes, fit_view, live_plots};
 use super::seen::{History, PLOT_SPAN_S, Sample, Shape};
 use super::view::ViewerPlugin;
 use crate::recording::read::Recording;
@@ -146,22 +145,8 @@ pub fn replay_app(
             }),
             ..default()
         })
-        .build()
-        .disable::<bevy::render::pipelined_rendering::PipelinedRenderingPlugin>()
-        .set(bevy::render::RenderPlugin {
-            render_creation: crate::app::render_settings().into(),
-            ..default()
-        })
-        .set(bevy::log::LogPlugin {
-            filter: format!(
-                "{},{},{}",
-                crate::headless::QUIET_LOG,
-                crate::app::UNUSED_PLUGIN_LOG,
-                super::WINDOW_SYSTEM_LOG
-            ),
-            fmt_layer: crate::headless::plain_log_lines,
-            ..default()
-        });
+        .build();
+    let plugins = super::native_window_plugins(plugins);
     let dt = scenario.timestep();
     app.add_plugins(plugins)
         .insert_resource(RobotModel::new(robot.clone()))
@@ -510,16 +495,7 @@ fn replay_ui(
 
     // The 3D view gets the rest of the window.
     if let (Ok(mut camera), Ok(window)) = (view.single_mut(), window.single()) {
-        let scale = window.scale_factor();
-        let (x, y) = ((left * scale) as u32, (top * scale) as u32);
-        let (w, h) = (window.physical_width(), window.physical_height());
-        let width = w.saturating_sub(x + (right * scale) as u32).max(1);
-        let height = h.saturating_sub(y + (bottom * scale) as u32).max(1);
-        camera.viewport = Some(Viewport {
-            physical_position: UVec2::new(x.min(w - 1), y.min(h - 1)),
-            physical_size: UVec2::new(width, height),
-            ..default()
-        });
+        fit_view(&mut camera, window, [left, top, right, bottom]);
     }
     Ok(())
 }

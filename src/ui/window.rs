@@ -1,7 +1,6 @@
 //! The window's panels (egui): transport, the joints by hand, the target by hand, camera panes
 //! that show what vision found and estimated, live plots, help, screenshots and recording.
 
-use bevy::camera::Viewport;
 use bevy::prelude::*;
 use bevy::window::PrimaryWindow;
 use bevy_egui::{EguiContexts, EguiGlobalSettings, EguiPlugin, EguiPrimaryContextPass, egui};
@@ -11,7 +10,7 @@ use super::display::{
     take_screenshot,
 };
 use super::pace::{Pace, PaceStats, Step};
-use super::panes::{draw_shapes, live_plots};
+use super::panes::{draw_shapes, fit_view, live_plots};
 use super::record::{WindowRecording, WindowRecordingPlugin, restart_recordings, toggle_file};
 use super::seen::{
     History, Overlays, Seen, SeenPlugin, class_colours, forget_seen, overlay_shapes, pane_pixels,
@@ -603,16 +602,7 @@ fn panels_ui(
 
     // The 3D view gets the rest of the window: fewer pixels to draw.
     if let (Ok(mut camera), Ok(window)) = (view.single_mut(), window.single()) {
-        let scale = window.scale_factor();
-        let (x, y) = ((left * scale) as u32, (top * scale) as u32);
-        let (w, h) = (window.physical_width(), window.physical_height());
-        let width = w.saturating_sub(x + (right * scale) as u32).max(1);
-        let height = h.saturating_sub(y + (bottom * scale) as u32).max(1);
-        camera.viewport = Some(Viewport {
-            physical_position: UVec2::new(x.min(w - 1), y.min(h - 1)),
-            physical_size: UVec2::new(width, height),
-            ..default()
-        });
+        fit_view(&mut camera, window, [left, top, right, bottom]);
     }
     Ok(())
 }
