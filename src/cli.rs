@@ -102,12 +102,14 @@ enum Command {
         /// Record the run into this MCAP file (for Foxglove, Rerun, ros2 bag play).
         #[arg(long, value_name = "FILE")]
         mcap: Option<PathBuf>,
-        /// The recording's schemas: foxglove (Foxglove's own) or ros2 (ROS 2 messages, CDR).
-        #[arg(long, value_name = "PROFILE", default_value = "foxglove")]
-        mcap_profile: String,
-        /// Keep the images of every N-th frame pair only (every other channel keeps all).
-        #[arg(long, value_name = "N", default_value_t = 1)]
-        mcap_images_every: u64,
+        /// The recording's schemas: foxglove (Foxglove's own, the default) or ros2 (ROS 2
+        /// messages, CDR).
+        #[arg(long, value_name = "PROFILE")]
+        mcap_profile: Option<String>,
+        /// Keep the images of every N-th frame pair only (every other channel keeps all; 1, the
+        /// default: every pair's).
+        #[arg(long, value_name = "N")]
+        mcap_images_every: Option<u64>,
         /// Serve the run live to the Foxglove app over WebSocket, on ADDR (host:port).
         #[arg(long, value_name = "ADDR", num_args = 0..=1,
               default_missing_value = armsight::recording::DEFAULT_LIVE_ADDRESS)]
@@ -265,7 +267,7 @@ pub fn main() -> ExitCode {
             mcap_profile,
             mcap_images_every,
             foxglove,
-        } => recording(mcap, &mcap_profile, mcap_images_every, foxglove).and_then(|recording| {
+        } => recording(mcap, mcap_profile, mcap_images_every, foxglove).and_then(|recording| {
             run(RunOptions {
                 scenario,
                 duration,
@@ -410,11 +412,19 @@ fn no_device_select() {
 /// The recording `armsight run` was asked for, if any.
 fn recording(
     mcap: Option<PathBuf>,
-    profile: &str,
-    images_every: u64,
+    profile: Option<String>,
+    images_every: Option<u64>,
     live: Option<String>,
 ) -> Result<Option<RecordingOptions>, String> {
-    let profile = Profile::parse(profile).map_err(|e| e.to_string())?;
+    if profile.is_some() && mcap.is_none() {
+        return Err("--mcap-profile is the recording's: give --mcap FILE too".into());
+    }
+    if images_every.is_some() && mcap.is_none() && live.is_none() {
+        return Err("--mcap-images-every thins a recording: give --mcap FILE or --foxglove".into());
+    }
+    let profile =
+        Profile::parse(profile.as_deref().unwrap_or("foxglove")).map_err(|e| e.to_string())?;
+    let images_every = images_every.unwrap_or(1);
     if images_every == 0 {
         return Err(RecordingError::ImagesEvery.to_string());
     }

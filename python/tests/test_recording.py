@@ -221,6 +221,8 @@ def test_bad_recordings_are_refused(cli, tmp_path):
         (["--mcap", str(tmp_path / "b.mcap"), "--mcap-profile", "ros1"], "unknown recording profile"),
         (["--mcap", str(tmp_path / "b.mcap"), "--mcap-images-every", "0"], "at least 1"),
         (["--foxglove", "nowhere"], "host:port"),
+        (["--mcap-profile", "ros2"], "give --mcap FILE too"),
+        (["--mcap-images-every", "5"], "give --mcap FILE or --foxglove"),
     ]:
         done = subprocess.run([str(cli), "run", "vision1", "--duration", "1", "--out",
                                str(tmp_path / "o"), "--quiet", *flags],
