@@ -9,6 +9,17 @@ use egui_plot::{Line, Plot, PlotPoints};
 use super::seen::{History, Rgb8, Sample, Shape};
 use crate::sim::model::ActiveScenario;
 
+/// The whole window as the `Ui` the panels are laid out in, behind every egui window.
+pub fn panels_root(ctx: &egui::Context, id: &'static str) -> egui::Ui {
+    egui::Ui::new(
+        ctx.clone(),
+        id.into(),
+        egui::UiBuilder::new()
+            .layer_id(egui::LayerId::background())
+            .max_rect(ctx.viewport_rect()),
+    )
+}
+
 /// Gives the 3D view the window less its panels (their sizes in logical px: left, top, right,
 /// bottom): fewer pixels to draw.
 pub fn fit_view(camera: &mut Camera, window: &Window, [left, top, right, bottom]: [f32; 4]) {

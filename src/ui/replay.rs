@@ -8,7 +8,7 @@ use bevy_egui::{EguiContexts, EguiGlobalSettings, EguiPlugin, EguiPrimaryContext
 
 use super::display::{DisplayPace, DisplayPlugin, WindowOptions, take_screenshot};
 use super::pace::Pace;
-use super::panes::{draw_shapes, fit_view, live_plots};
+use super::panes::{draw_shapes, fit_view, live_plots, panels_root};
 use super::seen::{History, PLOT_SPAN_S, Sample, Shape};
 use super::view::ViewerPlugin;
 use crate::recording::read::Recording;
@@ -307,13 +307,7 @@ fn replay_ui(
 ) -> Result {
     let ctx = contexts.ctx_mut()?.clone();
     let robot = &model.description;
-    let mut root = egui::Ui::new(
-        ctx.clone(),
-        "armsight replay".into(),
-        egui::UiBuilder::new()
-            .layer_id(egui::LayerId::background())
-            .max_rect(ctx.viewport_rect()),
-    );
+    let mut root = panels_root(&ctx, "armsight replay");
     let (start, end) = replay.recording.span();
 
     // Transport and the timeline, along the top.

@@ -10,7 +10,7 @@ use super::display::{
     take_screenshot,
 };
 use super::pace::{Pace, PaceStats, Step};
-use super::panes::{draw_shapes, fit_view, live_plots};
+use super::panes::{draw_shapes, fit_view, live_plots, panels_root};
 use super::record::{WindowRecording, WindowRecordingPlugin, restart_recordings, toggle_file};
 use super::seen::{
     History, Overlays, Seen, SeenPlugin, class_colours, forget_seen, overlay_shapes, pane_pixels,
@@ -229,13 +229,7 @@ fn panels_ui(
     };
     let ctx = contexts.ctx_mut()?.clone();
     let robot = &model.description;
-    let mut root = egui::Ui::new(
-        ctx.clone(),
-        "armsight".into(),
-        egui::UiBuilder::new()
-            .layer_id(egui::LayerId::background())
-            .max_rect(ctx.viewport_rect()),
-    );
+    let mut root = panels_root(&ctx, "armsight");
 
     // Transport, along the top.
     let top = egui::Panel::top("transport")
