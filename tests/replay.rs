@@ -107,24 +107,10 @@ fn replay_shows_at_an_instant_what_the_csv_says_there() {
     }
     // The window: the panels' dark frames, the markers in the 3D view and the camera panes.
     let (w, h) = late.dimensions();
-    let dark = |x: u32, y: u32| {
-        let p = late.get_pixel(x, y);
-        p[0] < 60 && p[1] < 60 && p[2] < 60
-    };
-    assert!((h / 4..h * 3 / 4).filter(|&y| dark(5, y)).count() as u32 > h / 4);
-    let count = |image: &image::RgbaImage, want: [u8; 3]| {
-        image
-            .pixels()
-            .filter(|p| (0..3).all(|c| (p[c] as i32 - want[c] as i32).abs() < 45))
-            .count()
-    };
-    for (name, rgb) in [
-        ("green", [0, 200, 0]),
-        ("yellow", [210, 210, 0]),
-        ("blue", [0, 0, 210]),
-        ("red", [210, 0, 0]),
-    ] {
-        assert!(count(&late, rgb) > 20, "{name} not on screen");
+    let dark = (h / 4..h * 3 / 4).filter(|&y| common::is_dark(&late, 5, y));
+    assert!(dark.count() as u32 > h / 4);
+    for (name, rgb) in common::MARKER_COLOURS {
+        assert!(common::pixels_near(&late, rgb) > 20, "{name} not on screen");
     }
     // Another instant shows the arm elsewhere: the 3D view (the middle of the window) differs.
     let (stdout, early) = replay_at(&mcap, "0.5", &dir.join("early.png"));

@@ -204,10 +204,7 @@ fn the_window_shows_its_panels_and_the_markers_and_says_how_fast_it_ran() {
     // The panels (egui's dark frames) along the top and the left, and every marker's colour and
     // the target's orange somewhere (the 3D view and the camera panes).
     let (w, h) = image.dimensions();
-    let dark = |x: u32, y: u32| {
-        let p = image.get_pixel(x, y);
-        p[0] < 60 && p[1] < 60 && p[2] < 60
-    };
+    let dark = |x: u32, y: u32| common::is_dark(&image, x, y);
     let left_dark = (h / 4..h * 3 / 4).filter(|&y| dark(5, y)).count() as u32;
     assert!(
         left_dark > h / 4,
@@ -216,19 +213,11 @@ fn the_window_shows_its_panels_and_the_markers_and_says_how_fast_it_ran() {
     );
     let top_dark = (w / 4..w * 3 / 4).filter(|&x| dark(x, 5)).count() as u32;
     assert!(top_dark > w / 4, "no top panel: {top_dark} of {}", w / 2);
-    let count = |want: [u8; 3]| {
-        image
-            .pixels()
-            .filter(|p| (0..3).all(|c| (p[c] as i32 - want[c] as i32).abs() < 45))
-            .count()
-    };
-    for (name, rgb) in [
-        ("green", [0, 200, 0]),
-        ("yellow", [210, 210, 0]),
-        ("blue", [0, 0, 210]),
-        ("red", [210, 0, 0]),
-        ("orange", [255, 140, 0]),
-    ] {
-        assert!(count(rgb) > 20, "{name} not on screen");
+    let orange = ("orange", [255, 140, 0]);
+    for (name, rgb) in common::MARKER_COLOURS.into_iter().chain([orange]) {
+        assert!(
+            common::pixels_near(&image, rgb) > 20,
+            "{name} not on screen"
+        );
     }
 }

@@ -186,15 +186,7 @@ fn array<'py>(py: Python<'py>, values: Vec<f64>) -> Bound<'py, PyArray1<f64>> {
 /// A frame's pixels as RGB (or BGR), row by row: three bytes a pixel, its alpha left out.
 fn rgb_of(frame: &armsight::sim::capture::CpuFrame, bgr: bool) -> Vec<u8> {
     let mut out = vec![0; frame.rgba.len() / 4 * 3];
-    let pixels = out.chunks_exact_mut(3).zip(frame.rgba.chunks_exact(4));
-    match bgr {
-        true => pixels.for_each(|(o, p)| {
-            o[0] = p[2];
-            o[1] = p[1];
-            o[2] = p[0];
-        }),
-        false => pixels.for_each(|(o, p)| o.copy_from_slice(&p[..3])),
-    }
+    frame.write_rgb(&mut out, bgr);
     out
 }
 

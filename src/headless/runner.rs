@@ -369,8 +369,7 @@ impl RowStream {
         let rows = &sim.app().world().resource::<RunRecord>().rows;
         let mut streamed = 0;
         while let Some(row) = rows.get(streamed) {
-            let row_step = (row.time / clock.dt).round() as u64;
-            if captures && clock.handover_step(row_step) > clock.step {
+            if captures && !clock.is_handed_over(row.time) {
                 break;
             }
             self.timeseries.row(row)?;

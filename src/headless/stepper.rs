@@ -16,7 +16,7 @@ use super::error::RunError;
 use crate::app::Stages;
 use crate::estimate::target::TargetObservation;
 use crate::estimate::{JointEstimate, Visibility, end_effector_from_images};
-use crate::recording::{Recorder, RecordingOptions, RecordingSetup};
+use crate::recording::{Recorder, RecordingOptions};
 use crate::report::RecordRow;
 use crate::robot::RobotDescription;
 use crate::scenario::Scenario;
@@ -209,25 +209,7 @@ impl Stepper {
         if let Some(recorder) = self.recorder.take() {
             recorder.finish(None)?;
         }
-        let setup = RecordingSetup {
-            robot: self.robot.clone(),
-            scenario: self.scenario.clone(),
-            cameras: self
-                .camera_names
-                .iter()
-                .cloned()
-                .zip(self.cameras())
-                .collect(),
-        };
-        let mut recorder = Recorder::start(options, setup)?;
-        // Rows already recorded before this step are not the recording's.
-        recorder.last_row_time = self
-            .app
-            .world()
-            .resource::<RunRecord>()
-            .rows
-            .last()
-            .map_or(f64::NEG_INFINITY, |r| r.time);
+        let recorder = Recorder::start_in(self.app.world(), options)?;
         self.recorder = Some(recorder);
         Ok(())
     }

@@ -10,7 +10,8 @@ use nalgebra::{Isometry3, Point3};
 use serde_json::{Value, json};
 use std::sync::Arc;
 
-use super::setup::{FrameTree, RecordingSetup, WORLD, Writer, joint_names, nanos};
+use super::json::{JointsMessage, TrackingMessage};
+use super::setup::{FrameTree, RecordingSetup, WORLD, Writer, joint_names, nanos, sec_nsec};
 use super::snapshot::Snapshot;
 use crate::estimate::Visibility;
 use crate::sim::capture::CpuFrame;
@@ -144,11 +145,8 @@ pub fn png(frame: &CpuFrame) -> Vec<u8> {
 
 /// A sim instant as a message timestamp.
 fn stamp(time: f64) -> Option<Timestamp> {
-    let ns = nanos(time);
-    Some(Timestamp::new(
-        (ns / 1_000_000_000) as u32,
-        (ns % 1_000_000_000) as u32,
-    ))
+    let (sec, nsec) = sec_nsec(time);
+    Some(Timestamp::new(sec, nsec))
 }
 
 fn vector(v: &nalgebra::Vector3<f64>) -> Option<Vector3> {
@@ -226,11 +224,6 @@ fn entity(time: f64, id: &str) -> SceneEntity {
     }
 }
 
-/// A position as JSON (null when absent).
-fn json_point(p: Option<[f64; 3]>) -> Value {
-    p.map_or(Value::Null, |p| json!(p))
-}
-
 /// The camera's intrinsic matrix, row major (pixel (i, j) has its centre at (i + 0.5, j + 0.5),
 /// as in the annotations).
 pub fn intrinsics(c: &Calibration) -> [f64; 9] {
@@ -238,7 +231,7 @@ pub fn intrinsics(c: &Calibration) -> [f64; 9] {
 }
 
 impl Writer for Channels {
-    fn images(&mut self, pair: &[CpuFrame], _scratch: &mut Vec<u8>) {
+    fn images(&mut self, pair: &[CpuFrame]) {
         for frame in pair {
             let Some(camera) = self.cameras.get(frame.camera) else {
                 continue;
@@ -336,7 +329,7 @@ impl Writer for Channels {
             markers.spheres.push(sphere(centre, *radius, *rgb, 0.9));
         }
         let mut located = entity(t, "markers_located");
-        for (centre, (_, radius, rgb)) in s.located_markers.iter().zip(&self.markers) {
+        for (centre, (_, radius, rgb)) in s.located_markers().iter().zip(&self.markers) {
             if let Some(centre) = centre {
                 located.spheres.push(sphere(centre, *radius, *rgb, 0.35));
             }
@@ -382,35 +375,39 @@ impl Writer for Channels {
         );
         // The joints and the tracking, for the plot panel.
         let estimate = s.estimate();
-        let estimated =
-            |i: usize| estimate.and_then(|e| e.sigma.get(i).copied().flatten().map(|_| e.q[i]));
         let n = self.joint_names.len();
-        let joints = json!({
-            "time": t,
-            "name": self.joint_names,
-            "command": row.commanded,
-            "truth": row.truth,
-            "estimate": (0..n).map(estimated).collect::<Vec<_>>(),
-            "sigma": (0..n).map(|i| estimate.and_then(|e| e.sigma.get(i).copied().flatten())).collect::<Vec<_>>(),
-            "error": (0..n).map(|i| estimated(i).map(|q| q - row.truth[i])).collect::<Vec<_>>(),
-            "residual_px": estimate.map(|e| e.residual_px),
-        });
+        let joints = JointsMessage {
+            command: row.commanded.clone(),
+            error: (0..n)
+                .map(|i| s.estimated_angle(i).map(|q| q - row.truth[i]))
+                .collect(),
+            estimate: (0..n).map(|i| s.estimated_angle(i)).collect(),
+            name: self.joint_names.clone(),
+            residual_px: estimate.map(|e| e.residual_px),
+            sigma: (0..n)
+                .map(|i| estimate.and_then(|e| e.sigma.get(i).copied().flatten()))
+                .collect(),
+            time: t,
+            truth: row.truth.clone(),
+        };
         log_json(&self.joints, &joints, time);
         let located = row.target_seen.as_ref().and_then(|o| o.position);
-        let tracking = json!({
-            "time": t,
-            "end_effector": row.end_effector,
-            "end_effector_estimated": json_point(s.estimated_end_effector.map(|p| p.coords.into())),
-            "target": json_point(row.target),
-            "target_located": json_point(located.map(|p| p.coords.into())),
-            "distance": row.target.map(|p| (Point3::from(p) - Point3::from(row.end_effector)).norm()),
-        });
+        let tracking = TrackingMessage {
+            distance: row
+                .target
+                .map(|p| (Point3::from(p) - Point3::from(row.end_effector)).norm()),
+            end_effector: row.end_effector,
+            end_effector_estimated: s.estimated_end_effector().map(|p| p.coords.into()),
+            target: row.target,
+            target_located: located.map(|p| p.coords.into()),
+            time: t,
+        };
         log_json(&self.tracking, &tracking, time);
     }
 }
 
 /// Logs a JSON message (non-finite numbers become null in `serde_json`).
-fn log_json(channel: &RawChannel, value: &Value, time: u64) {
+fn log_json(channel: &RawChannel, value: &impl serde::Serialize, time: u64) {
     let bytes = serde_json::to_vec(value).expect("a JSON value");
     channel.log_with_meta(
         &bytes,

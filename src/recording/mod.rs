@@ -1,13 +1,15 @@
 //! Recordings of a run for the tools robotics people use: an MCAP file with Foxglove's schemas
 //! ([`Profile::Foxglove`]) or ROS 2's ([`Profile::Ros2`]), and the same channels served live over
-//! Foxglove's WebSocket protocol. Everything is encoded and written on a worker thread, so that
-//! the pipeline only hands over copies.
+//! Foxglove's WebSocket protocol. Everything is encoded and written on a worker thread: the
+//! pipeline hands over the frames (their pixels shared) and a copy of each row.
 
 mod foxglove;
+pub mod json;
 pub mod read;
 mod ros2;
 mod setup;
 mod snapshot;
+mod world;
 
 use std::collections::BTreeMap;
 use std::io::BufWriter;
@@ -113,7 +115,7 @@ pub enum RecordingError {
 
 /// One thing for the worker to write.
 enum Job {
-    /// A frame pair's images (a copy), at their instant.
+    /// A frame pair's images (the pixels shared with the pipeline), at their instant.
     Images(Vec<CpuFrame>),
     /// A row, its estimate filed.
     Row(Box<RecordRow>),
@@ -131,8 +133,8 @@ pub struct Recorder {
     jobs: Option<SyncSender<Job>>,
     worker: Option<JoinHandle<Option<McapWriterHandle<BufWriter<std::fs::File>>>>>,
     images_every: u64,
-    /// The newest row written (s).
-    pub last_row_time: f64,
+    /// The newest row handed over (s).
+    last_row_time: f64,
     flushed_at: f64,
 }
 
@@ -254,8 +256,7 @@ impl Recorder {
     pub fn rows_due(&mut self, rows: &[RecordRow], clock: &SimClock, wait_for_estimates: bool) {
         let start = rows.partition_point(|r| r.time <= self.last_row_time);
         for row in &rows[start..] {
-            let row_step = (row.time / clock.dt).round() as u64;
-            if wait_for_estimates && clock.handover_step(row_step) > clock.step {
+            if wait_for_estimates && !clock.is_handed_over(row.time) {
                 break;
             }
             self.row(row);
@@ -328,12 +329,9 @@ fn work(
     mcap: Option<McapWriterHandle<BufWriter<std::fs::File>>>,
 ) -> Option<McapWriterHandle<BufWriter<std::fs::File>>> {
     let mut snapshots = snapshot::Snapshots::new(&setup.robot);
-    let mut scratch = Vec::new();
     for job in queue {
         match job {
-            Job::Images(pair) => writers
-                .iter_mut()
-                .for_each(|w| w.images(&pair, &mut scratch)),
+            Job::Images(pair) => writers.iter_mut().for_each(|w| w.images(&pair)),
             Job::Row(row) => {
                 let snapshot = snapshots.next(&row);
                 writers.iter_mut().for_each(|w| w.row(&snapshot));
@@ -369,10 +367,9 @@ fn attach_setup(
     handle: &McapWriterHandle<BufWriter<std::fs::File>>,
     setup: &RecordingSetup,
 ) -> Result<(), ::foxglove::FoxgloveError> {
-    let ron = |value: &dyn erased::Ron| value.ron();
     for (name, text) in [
-        ("robot.ron", ron(&setup.robot)),
-        ("scenario.ron", ron(&setup.scenario)),
+        ("robot.ron", ron_text(&setup.robot)),
+        ("scenario.ron", ron_text(&setup.scenario)),
     ] {
         handle.attach(&McapAttachment {
             log_time: 0,
@@ -402,18 +399,8 @@ fn attach_setup(
     handle.write_metadata("armsight", metadata)
 }
 
-/// RON text of the setup's parts.
-mod erased {
-    /// A value that prints as RON.
-    pub trait Ron {
-        /// Pretty RON, or the error in a comment.
-        fn ron(&self) -> String;
-    }
-
-    impl<T: serde::Serialize> Ron for T {
-        fn ron(&self) -> String {
-            ron::ser::to_string_pretty(self, ron::ser::PrettyConfig::default())
-                .unwrap_or_else(|e| format!("// {e}"))
-        }
-    }
+/// A value as pretty RON, or the error in a comment.
+fn ron_text(value: &impl serde::Serialize) -> String {
+    ron::ser::to_string_pretty(value, ron::ser::PrettyConfig::default())
+        .unwrap_or_else(|e| format!("// {e}"))
 }

@@ -6,48 +6,11 @@ use std::path::{Path, PathBuf};
 
 use ::foxglove::messages::{CompressedImage, ImageAnnotations};
 use prost::Message as _;
-use serde::Deserialize;
 
+pub use super::json::{JointsMessage, TrackingMessage};
+use super::setup::nanos;
 use crate::robot::RobotDescription;
 use crate::scenario::Scenario;
-
-/// One frame pair's joints and positions as recorded.
-#[derive(Clone, Debug, Default, PartialEq, Deserialize)]
-pub struct RecordedJoints {
-    /// Sim time (s).
-    pub time: f64,
-    /// The joints' names.
-    pub name: Vec<String>,
-    /// Commanded angles (rad).
-    pub command: Vec<f64>,
-    /// True angles (rad).
-    pub truth: Vec<f64>,
-    /// Estimated angles (rad), `None` where not estimated.
-    pub estimate: Vec<Option<f64>>,
-    /// The estimate's sigma (rad).
-    pub sigma: Vec<Option<f64>>,
-    /// Estimate minus truth (rad).
-    pub error: Vec<Option<f64>>,
-    /// The fit's residual (px).
-    pub residual_px: Option<f64>,
-}
-
-/// One frame pair's end effector and target as recorded (world frame, m).
-#[derive(Clone, Debug, Default, PartialEq, Deserialize)]
-pub struct RecordedTracking {
-    /// Sim time (s).
-    pub time: f64,
-    /// The true end effector.
-    pub end_effector: [f64; 3],
-    /// The end effector at the estimated angles.
-    pub end_effector_estimated: Option<[f64; 3]>,
-    /// The true target.
-    pub target: Option<[f64; 3]>,
-    /// The target as vision located it.
-    pub target_located: Option<[f64; 3]>,
-    /// True end effector to true target (m).
-    pub distance: Option<f64>,
-}
 
 /// A circle drawn over a camera image (a marker's blob).
 #[derive(Clone, Debug, PartialEq)]
@@ -74,9 +37,9 @@ pub struct Recording {
     /// The cameras' names, in the order their channels came.
     pub cameras: Vec<String>,
     /// Per frame pair, in time order.
-    pub joints: Vec<RecordedJoints>,
+    pub joints: Vec<JointsMessage>,
     /// Per frame pair, in time order.
-    pub tracking: Vec<RecordedTracking>,
+    pub tracking: Vec<TrackingMessage>,
     /// Per camera: (sim time in ns, PNG bytes), in time order.
     pub images: Vec<Vec<(u64, Vec<u8>)>>,
     /// Per camera: (sim time in ns, circles), in time order.
@@ -115,11 +78,6 @@ pub enum ReadError {
         /// The topics it has.
         found: String,
     },
-}
-
-/// The time (ns) of a frame pair's time (s).
-pub fn nanos_of(time: f64) -> u64 {
-    super::setup::nanos(time)
 }
 
 impl Recording {
@@ -221,12 +179,12 @@ impl Recording {
     fn message(&mut self, topic: &str, time: u64, data: &[u8]) {
         match topic {
             "/joints" => {
-                if let Ok(joints) = serde_json::from_slice::<RecordedJoints>(data) {
+                if let Ok(joints) = serde_json::from_slice::<JointsMessage>(data) {
                     self.joints.push(joints);
                 }
             }
             "/tracking" => {
-                if let Ok(tracking) = serde_json::from_slice::<RecordedTracking>(data) {
+                if let Ok(tracking) = serde_json::from_slice::<TrackingMessage>(data) {
                     self.tracking.push(tracking);
                 }
             }
@@ -289,16 +247,16 @@ impl Recording {
 
     /// Per camera, the newest image at or before `time` (s): its time (ns) and PNG bytes.
     pub fn image_at(&self, camera: usize, time: f64) -> Option<&(u64, Vec<u8>)> {
-        newest_at(self.images.get(camera)?, nanos_of(time))
+        newest_at(self.images.get(camera)?, nanos(time))
     }
 
     /// Per camera, the circles of the frame pair at or before `time` (s).
     pub fn circles_at(&self, camera: usize, time: f64) -> Option<&[RecordedCircle]> {
-        newest_at(self.annotations.get(camera)?, nanos_of(time)).map(|(_, c)| c.as_slice())
+        newest_at(self.annotations.get(camera)?, nanos(time)).map(|(_, c)| c.as_slice())
     }
 
     /// The tracking of the frame pair at or before `time` (s).
-    pub fn tracking_at(&self, time: f64) -> Option<&RecordedTracking> {
+    pub fn tracking_at(&self, time: f64) -> Option<&TrackingMessage> {
         let i = self.tracking.partition_point(|t| t.time <= time + 1e-9);
         self.tracking.get(i.checked_sub(1)?)
     }

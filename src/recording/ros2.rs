@@ -7,7 +7,7 @@ use std::sync::Arc;
 use ::foxglove::{Context, PartialMetadata, RawChannel, Schema};
 use nalgebra::Isometry3;
 
-use super::setup::{FrameTree, RecordingSetup, Writer, joint_names, nanos};
+use super::setup::{FrameTree, RecordingSetup, Writer, joint_names, nanos, sec_nsec};
 use super::snapshot::Snapshot;
 use crate::sim::capture::CpuFrame;
 use crate::vision::CameraCalibration as Calibration;
@@ -78,9 +78,14 @@ pub struct Cdr(Vec<u8>);
 impl Cdr {
     /// An empty message with its encapsulation header.
     pub fn new(capacity: usize) -> Self {
-        let mut bytes = Vec::with_capacity(capacity + 4);
-        bytes.extend_from_slice(&[0x00, 0x01, 0x00, 0x00]);
-        Self(bytes)
+        Self::reuse(Vec::with_capacity(capacity + 4))
+    }
+
+    /// An empty message written into `buffer` (its old bytes dropped, its room kept).
+    pub fn reuse(mut buffer: Vec<u8>) -> Self {
+        buffer.clear();
+        buffer.extend_from_slice(&[0x00, 0x01, 0x00, 0x00]);
+        Self(buffer)
     }
 
     /// Pads to a multiple of `n` bytes from the body's start (after the header).
@@ -124,9 +129,9 @@ impl Cdr {
     }
 
     fn header(&mut self, time: f64, frame: &str) {
-        let ns = nanos(time);
-        self.i32((ns / 1_000_000_000) as i32);
-        self.u32((ns % 1_000_000_000) as u32);
+        let (sec, nsec) = sec_nsec(time);
+        self.i32(sec as i32);
+        self.u32(nsec);
         self.string(frame);
     }
 
@@ -146,9 +151,9 @@ fn channel(context: &Arc<Context>, topic: &str, name: &str, schema: String) -> A
         .expect("a new context has no such topic")
 }
 
-fn log(channel: &RawChannel, message: Cdr, time: f64) {
+fn log(channel: &RawChannel, message: &Cdr, time: f64) {
     channel.log_with_meta(
-        &message.into_bytes(),
+        &message.0,
         PartialMetadata {
             log_time: Some(nanos(time)),
         },
@@ -167,6 +172,8 @@ pub struct Channels {
     tf: Arc<RawChannel>,
     joint_names: Vec<String>,
     tree: FrameTree,
+    /// The image message's buffer, kept from one image to the next (a frame's 1.9 MB).
+    image_buffer: Vec<u8>,
 }
 
 impl Channels {
@@ -225,6 +232,7 @@ impl Channels {
             tf: channel(context, "/tf", "tf2_msgs/msg/TFMessage", tf_schema()),
             joint_names,
             tree: FrameTree::new(setup),
+            image_buffer: Vec::new(),
         }
     }
 
@@ -250,15 +258,12 @@ fn transform(m: &mut Cdr, time: f64, parent: &str, child: &str, pose: &Isometry3
 }
 
 impl Writer for Channels {
-    fn images(&mut self, pair: &[CpuFrame], scratch: &mut Vec<u8>) {
+    fn images(&mut self, pair: &[CpuFrame]) {
         for frame in pair {
             let Some((name, _, image, _)) = self.cameras.get(frame.camera) else {
                 continue;
             };
-            // The message is built in the scratch buffer, which the channel copies from.
-            let mut m = Cdr(std::mem::take(scratch));
-            m.0.clear();
-            m.0.extend_from_slice(&[0x00, 0x01, 0x00, 0x00]);
+            let mut m = Cdr::reuse(std::mem::take(&mut self.image_buffer));
             m.header(frame.time, name);
             m.u32(frame.height);
             m.u32(frame.width);
@@ -268,19 +273,9 @@ impl Writer for Channels {
             m.u32(frame.width * frame.height * 3);
             let start = m.0.len();
             m.0.resize(start + frame.rgba.len() / 4 * 3, 0);
-            for (out, pixel) in m.0[start..]
-                .chunks_exact_mut(3)
-                .zip(frame.rgba.chunks_exact(4))
-            {
-                out.copy_from_slice(&pixel[..3]);
-            }
-            image.log_with_meta(
-                &m.0,
-                PartialMetadata {
-                    log_time: Some(nanos(frame.time)),
-                },
-            );
-            *scratch = m.0;
+            frame.write_rgb(&mut m.0[start..], false);
+            log(image, &m, frame.time);
+            self.image_buffer = m.into_bytes();
         }
     }
 
@@ -303,26 +298,24 @@ impl Writer for Channels {
             m.u32(0);
             [0, 0, 0, 0].iter().for_each(|&v| m.u32(v));
             m.u8(0);
-            log(info, m, t);
+            log(info, &m, t);
         }
         let names: Vec<&str> = self.joint_names.iter().map(String::as_str).collect();
         log(
             &self.joint_states,
-            self.joint_state(t, &names, &row.truth),
+            &self.joint_state(t, &names, &row.truth),
             t,
         );
-        if let Some(e) = s.estimate() {
-            let estimated: Vec<usize> = (0..names.len())
-                .filter(|&i| e.sigma.get(i).copied().flatten().is_some())
-                .collect();
-            let est_names: Vec<&str> = estimated.iter().map(|&i| names[i]).collect();
-            let q: Vec<f64> = estimated.iter().map(|&i| e.q[i]).collect();
-            log(&self.estimates, self.joint_state(t, &est_names, &q), t);
+        if s.estimate().is_some() {
+            let (est_names, q): (Vec<&str>, Vec<f64>) = (0..names.len())
+                .filter_map(|i| Some((names[i], s.estimated_angle(i)?)))
+                .unzip();
+            log(&self.estimates, &self.joint_state(t, &est_names, &q), t);
         }
         for (channel, &angle) in self.commands.iter().zip(&row.commanded) {
             let mut m = Cdr::new(8);
             m.f64(angle);
-            log(channel, m, t);
+            log(channel, &m, t);
         }
         let frames = self.tree.edges(s);
         let mut m = Cdr::new(128 * frames.len());
@@ -330,6 +323,6 @@ impl Writer for Channels {
         for (parent, child, pose) in &frames {
             transform(&mut m, t, parent, child, pose);
         }
-        log(&self.tf, m, t);
+        log(&self.tf, &m, t);
     }
 }

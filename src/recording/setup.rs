@@ -28,8 +28,8 @@ pub struct RecordingSetup {
 
 /// Channels of one profile, written by the worker.
 pub trait Writer: Send {
-    /// Writes one frame pair's images (`scratch`: a buffer to reuse).
-    fn images(&mut self, pair: &[CpuFrame], scratch: &mut Vec<u8>);
+    /// Writes one frame pair's images.
+    fn images(&mut self, pair: &[CpuFrame]);
     /// Writes a row's channels.
     fn row(&mut self, snapshot: &Snapshot);
 }
@@ -98,4 +98,10 @@ pub fn camera_pose(calibration: &CameraCalibration) -> Isometry3<f64> {
 /// Sim time (s) as a log time (ns).
 pub fn nanos(time: f64) -> u64 {
     (time.max(0.0) * 1e9).round() as u64
+}
+
+/// Sim time (s) as a message stamp: whole seconds and nanoseconds, the log time split.
+pub fn sec_nsec(time: f64) -> (u32, u32) {
+    let ns = nanos(time);
+    ((ns / 1_000_000_000) as u32, (ns % 1_000_000_000) as u32)
 }

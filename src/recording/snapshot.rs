@@ -29,10 +29,6 @@ pub struct Snapshot<'a> {
     pub estimated_arm: Option<Vec<Point3<f64>>>,
     /// Marker centres at the true angles.
     pub markers: Vec<Point3<f64>>,
-    /// Marker centres as triangulated from the images, where both cameras saw enough.
-    pub located_markers: Vec<Option<Point3<f64>>>,
-    /// The end effector at the estimated angles.
-    pub estimated_end_effector: Option<Point3<f64>>,
     /// The true end effector's recent path, oldest first.
     pub path: &'a VecDeque<Point3<f64>>,
 }
@@ -47,6 +43,32 @@ impl Snapshot<'_> {
     pub fn detections(&self) -> &[Vec<MarkerDetection>] {
         self.estimate().map_or(&[], |e| e.detections.as_slice())
     }
+
+    /// Marker centres as triangulated from the images, where both cameras saw enough (empty
+    /// without an estimate).
+    pub fn located_markers(&self) -> &[Option<Point3<f64>>] {
+        self.estimate().map_or(&[], |e| e.triangulated.as_slice())
+    }
+
+    /// The end effector at the estimated angles: the estimated polyline's end.
+    pub fn estimated_end_effector(&self) -> Option<Point3<f64>> {
+        self.estimated_arm.as_ref()?.last().copied()
+    }
+
+    /// Joint `i`'s estimated angle, where the estimate has one (a joint without a sigma was not
+    /// estimated: it holds its configured value).
+    pub fn estimated_angle(&self, i: usize) -> Option<f64> {
+        let e = self.estimate()?;
+        e.sigma.get(i).copied().flatten().map(|_| e.q[i])
+    }
+}
+
+/// The arm at one set of angles (see [`Snapshots::pose`]).
+struct ArmAt {
+    links: Vec<Isometry3<f64>>,
+    root: Isometry3<f64>,
+    arm: Vec<Point3<f64>>,
+    markers: Vec<Point3<f64>>,
 }
 
 /// Makes snapshots of rows in turn, keeping the end effector's path.
@@ -74,21 +96,28 @@ impl Snapshots {
         }
     }
 
-    /// The poses of each joint's child relative to its parent, the world pose of the root, and
-    /// the arm's polyline, at `q`.
-    fn pose(&self, q: &[f64]) -> (Vec<Isometry3<f64>>, Isometry3<f64>, Vec<Point3<f64>>) {
+    /// At `q`, from one forward kinematics: the poses of each joint's child relative to its
+    /// parent, the world pose of the root, the arm's polyline (joint origins, then the end
+    /// effector) and the marker centres.
+    fn pose(&self, q: &[f64]) -> ArmAt {
         let pose = self.kinematics.forward(q);
-        let relative = self
-            .joint_links
-            .iter()
-            .map(|&(parent, child)| pose.links[parent].inverse() * pose.links[child])
-            .collect();
+        let k = &self.kinematics;
         let mut arm = pose.joint_origins.clone();
-        arm.push(
-            self.kinematics
-                .point(&pose, self.kinematics.end_effector_point()),
-        );
-        (relative, pose.links[self.root], arm)
+        arm.push(k.point(&pose, k.end_effector_point()));
+        ArmAt {
+            links: self
+                .joint_links
+                .iter()
+                .map(|&(parent, child)| pose.links[parent].inverse() * pose.links[child])
+                .collect(),
+            root: pose.links[self.root],
+            arm,
+            markers: k
+                .marker_points()
+                .iter()
+                .map(|&m| k.point(&pose, m))
+                .collect(),
+        }
     }
 
     /// The snapshot of the next row.
@@ -97,24 +126,17 @@ impl Snapshots {
         if self.path.len() > PATH_POINTS {
             self.path.pop_front();
         }
-        let (links, root, arm) = self.pose(&row.truth);
+        let truth = self.pose(&row.truth);
         let estimated = row.estimate.as_ref().map(|e| self.pose(&e.q));
+        let (estimated_links, estimated_arm) = estimated.map(|e| (e.links, e.arm)).unzip();
         Snapshot {
             row,
-            links,
-            root,
-            arm,
-            markers: self.kinematics.marker_centres(&row.truth),
-            located_markers: row
-                .estimate
-                .as_ref()
-                .map_or_else(Vec::new, |e| e.triangulated.clone()),
-            estimated_end_effector: row
-                .estimate
-                .as_ref()
-                .map(|e| self.kinematics.end_effector(&e.q)),
-            estimated_links: estimated.as_ref().map(|(l, _, _)| l.clone()),
-            estimated_arm: estimated.map(|(_, _, a)| a),
+            links: truth.links,
+            estimated_links,
+            root: truth.root,
+            arm: truth.arm,
+            estimated_arm,
+            markers: truth.markers,
             path: &self.path,
         }
     }

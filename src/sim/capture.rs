@@ -45,6 +45,22 @@ pub struct CpuFrame {
     pub rgba: std::sync::Arc<Vec<u8>>,
 }
 
+impl CpuFrame {
+    /// Writes the pixels into `out` as RGB (or BGR), three bytes a pixel, alpha left out; `out`
+    /// holds `width * height * 3` bytes.
+    pub fn write_rgb(&self, out: &mut [u8], bgr: bool) {
+        let pixels = out.chunks_exact_mut(3).zip(self.rgba.chunks_exact(4));
+        match bgr {
+            true => pixels.for_each(|(o, p)| {
+                o[0] = p[2];
+                o[1] = p[1];
+                o[2] = p[0];
+            }),
+            false => pixels.for_each(|(o, p)| o.copy_from_slice(&p[..3])),
+        }
+    }
+}
+
 /// The cameras and their calibrations, derived from the same specs.
 #[derive(Resource, Clone, Debug)]
 pub struct CameraRig {

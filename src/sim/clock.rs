@@ -63,4 +63,10 @@ impl SimClock {
     pub fn handover_step(&self, step: u64) -> u64 {
         step + 2 * self.steps_per_capture + 1
     }
+
+    /// Whether the frame pair of the capture instant `time` (s) has been handed on by now: its
+    /// estimate, if any comes, is filed with its row.
+    pub fn is_handed_over(&self, time: f64) -> bool {
+        self.handover_step((time / self.dt).round() as u64) <= self.step
+    }
 }

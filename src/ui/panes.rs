@@ -74,6 +74,21 @@ pub fn draw_shapes(painter: &egui::Painter, rect: egui::Rect, width: f32, shapes
     }
 }
 
+/// The live plots along the bottom of the window; returns the panel's height.
+pub fn plots_panel(
+    root: &mut egui::Ui,
+    history: &History,
+    robot: &crate::robot::RobotDescription,
+    scenario: &ActiveScenario,
+) -> f32 {
+    egui::Panel::bottom("plots")
+        .exact_size(240.0)
+        .show(root, |ui| live_plots(ui, history, robot, scenario))
+        .response
+        .rect
+        .height()
+}
+
 /// Per joint estimate against truth and the error, the fit's residual, and in follow scenarios
 /// the end effector's distance to the target, over the last [`super::seen::PLOT_SPAN_S`].
 pub fn live_plots(

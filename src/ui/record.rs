@@ -7,10 +7,10 @@ use std::sync::Mutex;
 use bevy::prelude::*;
 
 use crate::PipelineStage;
-use crate::recording::{Profile, Recorder, RecordingOptions, RecordingSetup};
-use crate::sim::capture::{CameraRig, CurrentFrames};
+use crate::recording::{Profile, Recorder, RecordingOptions};
+use crate::sim::capture::CurrentFrames;
 use crate::sim::clock::SimClock;
-use crate::sim::model::{ActiveScenario, RobotModel};
+use crate::sim::model::ActiveScenario;
 use crate::sim::record::{RunRecord, record_row};
 
 /// The recordings in progress.
@@ -39,33 +39,9 @@ impl WindowRecording {
     }
 }
 
-/// What a recording of the window's run knows before it starts.
-fn setup(world: &World) -> RecordingSetup {
-    let model = world.resource::<RobotModel>();
-    let scenario = world.resource::<ActiveScenario>();
-    let rig = world.get_resource::<CameraRig>();
-    RecordingSetup {
-        robot: model.description.clone(),
-        scenario: scenario.scenario.clone(),
-        cameras: rig.map_or_else(Vec::new, |rig| {
-            rig.specs
-                .iter()
-                .map(|s| s.name.clone())
-                .zip(rig.calibrations.iter().cloned())
-                .collect()
-        }),
-    }
-}
-
-/// A recording starting at this step: rows recorded before it are not its own.
+/// A recording of the window's run from this step.
 fn start(world: &World, options: &RecordingOptions) -> Result<Recorder, String> {
-    let mut recorder = Recorder::start(options, setup(world)).map_err(|e| e.to_string())?;
-    recorder.last_row_time = world
-        .resource::<RunRecord>()
-        .rows
-        .last()
-        .map_or(f64::NEG_INFINITY, |r| r.time);
-    Ok(recorder)
+    Recorder::start_in(world, options).map_err(|e| e.to_string())
 }
 
 /// Starts or stops the MCAP file (into `out`, named after the scenario); returns the status

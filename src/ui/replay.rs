@@ -8,7 +8,7 @@ use bevy_egui::{EguiContexts, EguiGlobalSettings, EguiPlugin, EguiPrimaryContext
 
 use super::display::{DisplayPace, DisplayPlugin, WindowOptions, take_screenshot};
 use super::pace::Pace;
-use super::panes::{draw_shapes, fit_view, live_plots, panels_root};
+use super::panes::{draw_shapes, fit_view, panels_root, plots_panel};
 use super::seen::{History, PLOT_SPAN_S, Sample, Shape};
 use super::view::ViewerPlugin;
 use crate::recording::read::Recording;
@@ -373,12 +373,7 @@ fn replay_ui(
 
     // The plots, along the bottom.
     let history = replay.history();
-    let bottom = egui::Panel::bottom("plots")
-        .exact_size(240.0)
-        .show(&mut root, |ui| live_plots(ui, &history, robot, &scenario))
-        .response
-        .rect
-        .height();
+    let bottom = plots_panel(&mut root, &history, robot, &scenario);
 
     // The readout at the instant shown, on the left.
     let recording = &replay.recording;

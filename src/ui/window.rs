@@ -10,7 +10,7 @@ use super::display::{
     take_screenshot,
 };
 use super::pace::{Pace, PaceStats, Step};
-use super::panes::{draw_shapes, fit_view, live_plots, panels_root};
+use super::panes::{draw_shapes, fit_view, panels_root, plots_panel};
 use super::record::{WindowRecording, WindowRecordingPlugin, restart_recordings, toggle_file};
 use super::seen::{
     History, Overlays, Seen, SeenPlugin, class_colours, forget_seen, overlay_shapes, pane_pixels,
@@ -329,12 +329,7 @@ fn panels_ui(
         .height();
 
     // Live plots, along the bottom.
-    let bottom = egui::Panel::bottom("plots")
-        .exact_size(240.0)
-        .show(&mut root, |ui| live_plots(ui, &history, robot, &scenario))
-        .response
-        .rect
-        .height();
+    let bottom = plots_panel(&mut root, &history, robot, &scenario);
 
     // Joints and target, on the left.
     let left = egui::Panel::left("joints")
