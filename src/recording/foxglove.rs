@@ -416,3 +416,38 @@ fn log_json(channel: &RawChannel, value: &impl serde::Serialize, time: u64) {
         },
     );
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The field names of a message as `serde_json` writes it.
+    fn fields(message: &impl serde::Serialize) -> Vec<String> {
+        let value = serde_json::to_value(message).unwrap();
+        value.as_object().unwrap().keys().cloned().collect()
+    }
+
+    /// The property names a JSON schema declares.
+    fn properties(schema: &Value) -> Vec<String> {
+        let mut names: Vec<String> = schema["properties"]
+            .as_object()
+            .unwrap()
+            .keys()
+            .cloned()
+            .collect();
+        names.sort();
+        names
+    }
+
+    #[test]
+    fn the_json_schemas_declare_what_the_messages_hold() {
+        assert_eq!(
+            fields(&JointsMessage::default()),
+            properties(&joints_schema())
+        );
+        assert_eq!(
+            fields(&TrackingMessage::default()),
+            properties(&tracking_schema())
+        );
+    }
+}
