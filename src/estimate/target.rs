@@ -35,9 +35,14 @@ pub const PREDICTED_MARGIN_PX: f64 = 10.0;
 
 /// Where vision puts the target when nothing of it shows in one camera but a marker's disc lies
 /// where it was predicted: behind that disc, its image centre within the difference of the two
-/// image radii of the disc's centre. Taken as spread evenly over that disc (a standard deviation
-/// of half its radius), and never tighter than this (px).
+/// image radii of the disc's centre. Never tighter than this (px).
 pub const HIDDEN_MIN_SLACK_PX: f64 = 1.0;
+
+/// The standard deviation of a hidden target's image centre about the centre of the disc that
+/// hides it, as a multiple of the difference of the two image radii: not half of it, as if spread
+/// evenly over the disc, since the end effector's marker hides the target while the end effector
+/// is on it, off centre the same way frame after frame (docs/design.md).
+pub const HIDDEN_SPREAD: f64 = 1.5;
 
 /// A sphere's image disc: centre and radius (px).
 pub type ImageDisc = (Vector2<f64>, f64);
@@ -399,7 +404,7 @@ impl TargetLocator {
             .iter()
             .filter(|d| d.1 > radius && offset(d) < d.1)
             .min_by(|a, b| offset(a).total_cmp(&offset(b)))?;
-        let sigma_px = (disc_radius - radius).max(HIDDEN_MIN_SLACK_PX) / 2.0;
+        let sigma_px = (disc_radius - radius).max(HIDDEN_MIN_SLACK_PX) * HIDDEN_SPREAD;
         let (origin, direction) = camera.back_project(&disc_centre);
         let depth = (held - origin).dot(&direction);
         let centre = origin + direction.into_inner() * depth;
@@ -697,9 +702,10 @@ mod tests {
         assert_eq!(states, [TargetSeen::Behind, TargetSeen::Piece]);
         let m = seen.measurement.expect("measured");
         let error = m.centre - centre;
-        // Camera2 measures x and z to the outline; camera1's marker bounds y to the difference
-        // of the two image radii (about 5 cm here).
-        assert!(error.x.abs() < 0.01 && error.z.abs() < 0.01, "{error}");
+        // Camera2 measures x to its outline, and z less well (the arc that shows is its left
+        // side); camera1's marker bounds y and z to the difference of the two image radii (about
+        // 5 cm here), weakly (HIDDEN_SPREAD), so z keeps a little of the prediction's 0.1 m.
+        assert!(error.x.abs() < 0.01 && error.z.abs() < 0.02, "{error}");
         assert!(error.y.abs() < 0.05, "{error}");
         // Without the marker, y stays where it was predicted.
         let seen = locator.locate(&regions, &track, 0.1, &MarkerScene::default());
