@@ -659,10 +659,10 @@ mod tests {
             let error = (track.predict(t + 0.1).expect("tracked") - path(t + 0.1)).norm();
             match t % 4.0 {
                 // From 0.75 s after a turn (the first at 4 s).
-                since if t > 4.0 && since >= 0.75 && since < 1.0 => {
+                since if t > 4.0 && (0.75..1.0).contains(&since) => {
                     after_turn = after_turn.max(error)
                 }
-                since if t > 2.0 && since >= 1.0 && since < 3.9 => steady.push(error),
+                since if t > 2.0 && (1.0..3.9).contains(&since) => steady.push(error),
                 _ => {}
             }
         }
