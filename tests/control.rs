@@ -183,7 +183,7 @@ fn a_target_on_a_triangle_wave_is_followed() {
 fn random_follow_scenarios_of_the_tuning_seeds_are_followed_in_reach() {
     // Four follow scenarios of `armsight sweep --seed 1` and `--seed 2` (the seeds the closed loop
     // was tuned on), their first 12 s: two with joint2 frozen, two with all four joints free, each
-    // in reach from about 5 s on. Measured: 0.059, 0.110, 0.015 and 0.016 m RMS in reach (before
+    // in reach from about 5 s on. Measured: 0.059, 0.109, 0.015 and 0.016 m RMS in reach (before
     // the local fit was a Kalman filter 0.063, 0.262, 0.059 and 0.016 m: in seed 2's scenario 12
     // the track ran off with the arm for 2 s).
     let robot = RobotDescription::default_robot();
