@@ -125,7 +125,8 @@ pub struct TargetSighted {
     pub frames: u64,
     /// Of those, the rows with a plan that had a target.
     pub track_frames: u64,
-    /// RMS distance from the true target of where the controller's track put it (m), over them.
+    /// RMS distance of where the controller's track put the target at each plan from the true
+    /// target at the plan's time (m), over them.
     pub track_rms_m: f64,
     /// Rows in which vision located the target (triangulated it).
     pub located_frames: u64,
@@ -344,8 +345,13 @@ pub fn tracking(rows: &[RecordRow], reach: &[Option<f64>], settle_s: f64) -> Opt
         if let Some(seen) = &row.target_seen {
             let class = sighted.entry(sighting(seen)).or_default();
             class.0 += 1;
-            if let Some(track) = row.control.as_ref().and_then(|c| c.target) {
-                class.1.push((track - target).norm());
+            // The track as of its plan, against the true target then: the plan is up to a frame
+            // period older than the row.
+            if let Some((time, track)) =
+                row.control.as_ref().and_then(|c| Some((c.time, c.target?)))
+                && let Some(truth) = true_target_at(rows, time)
+            {
+                class.1.push((track - truth).norm());
             }
             if let Some(p) = seen.position {
                 class.2.push((p - target).norm());
@@ -393,6 +399,21 @@ pub fn tracking(rows: &[RecordRow], reach: &[Option<f64>], settle_s: f64) -> Opt
             .collect(),
         hold_jitter_rad: rms(&jitter),
     })
+}
+
+/// The true target at `time` (s), linearly between the two rows around it (rows in time order);
+/// none outside the rows or where either has no target.
+fn true_target_at(rows: &[RecordRow], time: f64) -> Option<Point3<f64>> {
+    let after = rows.partition_point(|r| r.time < time);
+    let next = rows.get(after)?;
+    let to = Point3::from(next.target?);
+    if next.time <= time || after == 0 {
+        return (next.time - time <= 1e-9).then_some(to);
+    }
+    let previous = &rows[after - 1];
+    let from = Point3::from(previous.target?);
+    let s = (time - previous.time) / (next.time - previous.time);
+    Some(from + (to - from) * s)
 }
 
 /// Short joint keys of the summary: `j1` for the first joint, and so on.
@@ -606,6 +627,48 @@ mod tests {
         assert!((t.excess_max_m - 0.3).abs() < 1e-4);
         assert_eq!(t.excess_over_0_1_m_frames, 1);
         assert!((t.rms_reachable_m - 0.01).abs() < 1e-9);
+    }
+
+    #[test]
+    fn the_track_is_judged_against_the_target_at_its_plan_s_time() {
+        use crate::estimate::target::TargetSighting;
+        // A target moving 0.6 m/s along x; rows every 1/30 s, each holding the plan made one step
+        // (1/120 s) after the row before, whose track has the target exactly where it then was.
+        let (period, dt) = (1.0 / 30.0, 1.0 / 120.0);
+        let at = |t: f64| [0.6 * t, 4.0, 5.0];
+        let whole = TargetSighting {
+            seen: TargetSeen::Located,
+            centre: None,
+            rim_rms_px: None,
+            regions: 1,
+        };
+        let rows: Vec<RecordRow> = (0..300)
+            .map(|i| {
+                let time = i as f64 * period;
+                let mut r = row(time, at(time), at(time));
+                r.target_seen = Some(TargetObservation {
+                    position: None,
+                    measurement: None,
+                    sightings: vec![whole; 2],
+                });
+                let planned = time - period + dt;
+                r.control = (i > 0).then(|| ControlStep {
+                    time: planned,
+                    end_effector: Point3::from(at(planned)),
+                    target: Some(Point3::from(at(planned))),
+                    reference: vec![0.0; 4],
+                });
+                r
+            })
+            .collect();
+        let reach = vec![Some(0.0); rows.len()];
+        let t = tracking(&rows, &reach, 5.0).expect("controlled");
+        let whole = &t.target_by_sighting["whole"];
+        // Against the row's own target it would be 0.6 m/s x 0.025 s = 0.015 m.
+        assert_eq!(whole.track_frames, whole.frames);
+        assert!(whole.track_rms_m < 1e-9, "{whole:?}");
+        assert_eq!(true_target_at(&rows, -1.0), None);
+        assert_eq!(true_target_at(&rows, 1e3), None);
     }
 
     #[test]
