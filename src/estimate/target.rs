@@ -44,6 +44,13 @@ pub const HIDDEN_MIN_SLACK_PX: f64 = 1.0;
 /// is on it, off centre the same way frame after frame (docs/design.md).
 pub const HIDDEN_SPREAD: f64 = 1.5;
 
+/// How far (px) the extreme pixels of the target's colour near its prediction may spread past
+/// one image diameter and still be taken for pieces of it (the image radius is the prediction's).
+pub const EXTENT_SLACK_PX: f64 = 1.0;
+
+/// The least spread (px) of an image centre measured by the extent of its pieces.
+pub const EXTENT_MIN_SIGMA_PX: f64 = 0.5;
+
 /// A sphere's image disc: centre and radius (px).
 pub type ImageDisc = (Vector2<f64>, f64);
 
@@ -368,9 +375,19 @@ impl TargetLocator {
                 }
             }
         }
+        // Too little outline to fit: the pixels of its colour near where it is predicted all
+        // lie on its disc, which bounds its image centre.
+        for (c, view) in views.iter().enumerate() {
+            if !shows(view)
+                && let Some(m) = self.extent(c, &regions[c], predicted, held)
+            {
+                parts.push(m);
+                seen[c] = TargetSeen::Piece;
+            }
+        }
         // Hidden: not a pixel of the target's colour near where it is predicted.
         for (c, view) in views.iter().enumerate() {
-            if view.is_none() {
+            if view.is_none() && seen[c] == TargetSeen::Unseen {
                 let discs: Vec<ImageDisc> = markers
                     .discs
                     .get(c)
@@ -383,6 +400,90 @@ impl TargetLocator {
             }
         }
         (combine(&parts), seen)
+    }
+
+    /// What the regions of the target's colour near its predicted image in camera `c` say of
+    /// it: every one of their pixels lies on its disc, so its image centre lies within the image
+    /// radius of each of their extreme pixels. Where the predicted image centre lies outside that
+    /// box, the box's nearest edge measures the target across that line of sight, at the depth
+    /// of `held` along it; inside, the pixels say nothing (where the arm hides the rest is no
+    /// measure of the centre, and moves with the end effector). `None` when they say nothing, or
+    /// span more than the disc.
+    fn extent(
+        &self,
+        c: usize,
+        regions: &[Region],
+        predicted: Point3<f64>,
+        held: Point3<f64>,
+    ) -> Option<SphereMeasurement> {
+        let camera = self.cameras.get(c)?;
+        let image = camera.project_sphere(&predicted, self.radius)?;
+        let radius = image.radius();
+        let near: Vec<&Region> = regions
+            .iter()
+            .filter(|r| (r.blob.centroid - image.centre).norm() <= radius + PREDICTED_MARGIN_PX)
+            .collect();
+        let first = near.first()?;
+        let mut bounds = first.blob.bounds.map(f64::from);
+        for r in &near[1..] {
+            let b = r.blob.bounds.map(f64::from);
+            bounds = [
+                bounds[0].min(b[0]),
+                bounds[1].min(b[1]),
+                bounds[2].max(b[2]),
+                bounds[3].max(b[3]),
+            ];
+        }
+        // Per image axis, the centre lies from the far extreme less the radius to the near one
+        // plus it (pixel centres are half a pixel past their indices): the edge nearest the
+        // predicted centre if that lies outside, with the box's half width as its spread.
+        let axis = |lo: f64, hi: f64, at: f64| -> Option<Option<(f64, f64)>> {
+            let (from, to) = (hi + 0.5 - radius, lo + 0.5 + radius);
+            if to < from - EXTENT_SLACK_PX {
+                return None;
+            }
+            let spread = (0.5 * (to - from).max(0.0)).max(EXTENT_MIN_SIGMA_PX);
+            Some(if at < from.min(to) {
+                Some((from.min(to), spread))
+            } else if at > to.max(from) {
+                Some((to.max(from), spread))
+            } else {
+                None
+            })
+        };
+        let u = axis(bounds[0], bounds[2], image.centre.x)?;
+        let v = axis(bounds[1], bounds[3], image.centre.y)?;
+        if u.is_none() && v.is_none() {
+            return None;
+        }
+        let pixel = Vector2::new(
+            u.map_or(image.centre.x, |(x, _)| x),
+            v.map_or(image.centre.y, |(y, _)| y),
+        );
+        // The offset between the sphere's image centre and its centre's projection, as predicted.
+        let offset = image.centre - camera.project(&predicted)?;
+        let (origin, direction) = camera.back_project(&(pixel - offset));
+        let depth = (held - origin).dot(&direction);
+        let centre = origin + direction.into_inner() * depth;
+        // The image's motion per metre at the centre, in the units of the rim and centre
+        // residuals; none along an axis the pixels say nothing of.
+        let projected = camera.project(&centre)?;
+        let step = 1e-3;
+        let weights = [u, v].map(|a| a.map_or(0.0, |(_, spread)| CENTRE_SIGMA_PX / spread));
+        let mut jacobian = nalgebra::Matrix2x3::zeros();
+        for k in 0..3 {
+            let mut moved = centre;
+            moved[k] += step;
+            let d = (camera.project(&moved)? - projected) / step;
+            jacobian[(0, k)] = d.x * weights[0];
+            jacobian[(1, k)] = d.y * weights[1];
+        }
+        let information = jacobian.transpose() * jacobian;
+        let pull = MEASURE_PULL * information.trace() / 3.0;
+        Some(SphereMeasurement {
+            centre,
+            information: information + Matrix3::identity() * pull,
+        })
     }
 
     /// The target hidden in camera `c` behind one of `discs` (centre, radius; px): the nearest
@@ -528,10 +629,18 @@ mod tests {
         }
         let n = pixels.len() as f64;
         let mean = pixels.iter().sum::<Vector2<f64>>() / n;
+        let index = |p: &Vector2<f64>, k: usize| (p[k] - 0.5) as u32;
+        let bounds = [
+            pixels.iter().map(|p| index(p, 0)).min().unwrap_or(0),
+            pixels.iter().map(|p| index(p, 1)).min().unwrap_or(0),
+            pixels.iter().map(|p| index(p, 0)).max().unwrap_or(0),
+            pixels.iter().map(|p| index(p, 1)).max().unwrap_or(0),
+        ];
         Region {
             blob: Blob {
                 area: pixels.len() as u64,
                 centroid: mean,
+                bounds,
                 ..Blob::default()
             },
             max_radius: pixels.iter().map(|p| (p - mean).norm()).fold(0.0, f64::max),
@@ -718,6 +827,37 @@ mod tests {
                 .measurement,
             None
         );
+    }
+
+    #[test]
+    fn pixels_with_too_little_outline_to_fit_still_bound_the_target() {
+        let centre = Point3::new(2.0, 3.0, 5.0);
+        let v = views(&centre, 0.25);
+        // Camera1 sees a strip 3 px high across the middle of the disc, hidden above and below,
+        // too little of its outline free to fit; camera2 sees its left third.
+        let ((c1, r1), (c2, r2)) = (v[0], v[1]);
+        let regions = vec![
+            vec![disc_region(c1, r1, |_, y| (y - c1.y).abs() > 1.5)],
+            vec![disc_region(c2, r2, |u, _| u > c2.x - 0.35 * r2)],
+        ];
+        assert!(regions[0][0].rim.len() < MIN_VIEW_RIM);
+        let predicted = centre + Vector3::new(0.1, 0.1, -0.1);
+        let locator = TargetLocator::new(cameras(), 0.25);
+        let mut track = TargetTrack::default();
+        track.observe_position(0.0, predicted);
+        let seen = locator.locate(&regions, &track, 0.1, &MarkerScene::default());
+        assert_eq!(seen.position, None, "too little for a position");
+        let states: Vec<TargetSeen> = seen.sightings.iter().map(|s| s.seen).collect();
+        assert_eq!(states, [TargetSeen::Piece, TargetSeen::Piece]);
+        // The strip spans the disc's width in camera1, which measures y to its ends; without
+        // it y stays at the prediction, 0.1 m off (the test above).
+        let error = seen.measurement.expect("measured").centre - centre;
+        assert!(error.y.abs() < 0.03 && error.x.abs() < 0.01, "{error}");
+        // A strip wider than the disc is something else: it bounds nothing.
+        let wide = disc_region(c1, r1 * 1.6, |_, y| (y - c1.y).abs() > 1.5);
+        let regions = vec![vec![wide], vec![]];
+        let seen = locator.locate(&regions, &track, 0.1, &MarkerScene::default());
+        assert_eq!(seen.measurement, None);
     }
 
     #[test]

@@ -78,6 +78,9 @@ const PERIODIC_GRID: usize = 200;
 /// A periodic fit counts only where its weighted RMS residual is below this (m), over the whole
 /// history and over the recent window: vision locates the target to about 5 mm.
 pub const PERIODIC_MAX_RMS_M: f64 = 0.015;
+/// A coordinate's first periodic fit counts only where it puts the target at the last sighting
+/// within this (m) of where the local fit does.
+pub const PERIODIC_MAX_JUMP_M: f64 = 0.05;
 /// A sighting measures a coordinate well, for the periodic fit's check, with at least this fraction
 /// of the best weight of that coordinate in the history.
 const STRONG_WEIGHT: f64 = 0.1;
@@ -298,7 +301,8 @@ impl TargetTrack {
                     .map(|(_, _, w)| w[a])
                     .fold(0.0, f64::max)
             });
-            self.periodic = self.fit_periodic();
+            let fits = self.fit_periodic();
+            self.periodic = self.agreeing(fits);
         }
     }
 
@@ -363,6 +367,34 @@ impl TargetTrack {
                 a: fit.a * (omega * t_last).cos() - fit.b * (omega * t_last).sin(),
                 b: fit.a * (omega * t_last).sin() + fit.b * (omega * t_last).cos(),
                 omega,
+            })
+        })
+    }
+
+    /// Of `fits`, those of coordinates that already had one, and those that put the target, at
+    /// the last sighting, within [`PERIODIC_MAX_JUMP_M`] of where the local fit does: a sinusoid
+    /// fitted over part of a period to a path that is not one can explain the history and still
+    /// miss where the target is now.
+    fn agreeing(&self, fits: [Option<Periodic>; 3]) -> [Option<Periodic>; 3] {
+        let first = |axis: usize| fits[axis].is_some() && self.periodic[axis].is_none();
+        if !(0..3).any(first) {
+            return fits;
+        }
+        let Some(&(t_last, _, _)) = self.seen.back() else {
+            return fits;
+        };
+        let Some(local) = self.predict_locally(t_last) else {
+            return fits;
+        };
+        let weights: Vec<Option<Vector3<f64>>> = self
+            .seen
+            .iter()
+            .map(|(_, m, _)| coordinate_weights(m))
+            .collect();
+        [0, 1, 2].map(|axis| {
+            fits[axis].filter(|p| {
+                let at = p.at(t_last) + self.deviation(axis, p, t_last, &weights);
+                !first(axis) || (at - local[axis]).abs() <= PERIODIC_MAX_JUMP_M
             })
         })
     }
@@ -791,6 +823,38 @@ mod tests {
         // Too short a history for any periodic fit.
         let track = seen_in_bursts(spec_path, PERIODIC_MIN_SPAN_S - 1.0);
         assert_eq!(track.periodic, [None; 3]);
+    }
+
+    #[test]
+    fn a_first_periodic_fit_that_misses_the_last_sightings_is_not_taken() {
+        // 12 s on a straight line in x, the last 3 s seen only across x (as pieces in a camera
+        // looking along x), so that no recent sighting measures x well: a sinusoid 0.1 m off the
+        // local fit at the last sighting is refused for a coordinate that had none, kept for one
+        // that had (a refit, not a first fit); one 0.01 m off is taken.
+        let line = |t: f64| Point3::new(0.2 * t, 1.0, 5.0);
+        let mut track = TargetTrack::default();
+        for k in 0..360 {
+            let t = k as f64 / 30.0;
+            match t < 9.0 {
+                true => track.observe(t, whole(line(t))),
+                false => track.observe(t, across(line(t), Vector3::x())),
+            }
+        }
+        let t_last = 359.0 / 30.0;
+        let local = track.predict_locally(t_last).expect("tracked");
+        let off = |by: f64| Periodic {
+            omega: 0.1,
+            offset: local.x + by - 0.1 * (0.1 * t_last).sin(),
+            a: 0.0,
+            b: 0.1,
+        };
+        let fits = [Some(off(0.1)), None, None];
+        track.periodic = [None; 3];
+        assert_eq!(track.agreeing(fits), [None; 3]);
+        let near = [Some(off(0.01)), None, None];
+        assert_eq!(track.agreeing(near), near);
+        track.periodic = [Some(off(0.0)), None, None];
+        assert_eq!(track.agreeing(fits), fits);
     }
 
     #[test]
