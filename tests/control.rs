@@ -173,7 +173,7 @@ fn a_target_on_a_triangle_wave_is_followed() {
     let t = tracking(&record.rows, &reach, 4.0).expect("controlled");
     eprintln!("{t:#?}");
     assert_eq!(t.reachable_frames, t.frames, "the whole path is in reach");
-    // Measured 0.0372 m (0.0476 m before the local fit was a Kalman filter); the goal,
+    // Measured 0.0375 m (0.0476 m before the local fit was a Kalman filter); the goal,
     // 0.03 m, is not met: camera1's `behind` puts the target at the red marker, which moves with
     // the end effector (docs/design.md).
     assert!(t.rms_reachable_m <= 0.04, "RMS {} m", t.rms_reachable_m);
@@ -183,7 +183,7 @@ fn a_target_on_a_triangle_wave_is_followed() {
 fn random_follow_scenarios_of_the_tuning_seeds_are_followed_in_reach() {
     // Four follow scenarios of `armsight sweep --seed 1` and `--seed 2` (the seeds the closed loop
     // was tuned on), their first 12 s: two with joint2 frozen, two with all four joints free, each
-    // in reach from about 5 s on. Measured: 0.059, 0.109, 0.015 and 0.016 m RMS in reach (before
+    // in reach from about 5 s on. Measured: 0.040, 0.109, 0.015 and 0.013 m RMS in reach (before
     // the local fit was a Kalman filter 0.063, 0.262, 0.059 and 0.016 m: in seed 2's scenario 12
     // the track ran off with the arm for 2 s).
     let robot = RobotDescription::default_robot();

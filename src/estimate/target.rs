@@ -8,9 +8,11 @@
 //!
 //! Where it cannot be located whole, what the images show of it near where its track predicts it
 //! is measured, with how well each direction is: pieces of its outline in one camera or both (a
-//! camera measures the two directions across its line of sight), and in a camera where nothing of
-//! it shows but a marker's disc lies there, the disc it hides behind (its centre within the
-//! difference of the two image radii of the disc's).
+//! camera measures the two directions across its line of sight), in a camera that shows too
+//! little of its outline to fit, the box its pixels bound its image centre to (where the
+//! prediction lies outside it), and in a camera where nothing of it shows but a marker's disc
+//! lies there, the disc it hides behind (its centre within the difference of the two image radii
+//! of the disc's).
 //!
 //! Pure maths, no Bevy, no ground truth: the inputs are the orange regions found in each image,
 //! the camera calibrations, the target's radius, the prediction and the markers as the joint
@@ -97,7 +99,7 @@ impl MarkerScene {
 pub enum TargetSeen {
     /// Its outline counted in locating it with the other camera.
     Located,
-    /// Pieces of its outline near the prediction counted.
+    /// Pieces of its outline near the prediction counted, or the box its pixels there bound it to.
     Piece,
     /// Nothing of it showed near the prediction, and a marker's disc there hides it.
     Behind,
