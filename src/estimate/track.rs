@@ -4,6 +4,7 @@
 //! pieces of a hidden target; the controller gets its predictions as inputs.
 
 use std::collections::VecDeque;
+use std::sync::OnceLock;
 
 use nalgebra::{Matrix3, Point3, SMatrix, SVector, Vector3};
 
@@ -45,6 +46,9 @@ pub struct TargetTrack {
     /// Whole sightings the gate left out against a track of pieces, newest last (see
     /// [`REACQUIRE_SIGHTINGS`]).
     challengers: VecDeque<(f64, SphereMeasurement)>,
+    /// The window filtered ([`TargetTrack::filtered`]), kept until the window or the scale its
+    /// sightings are weighed by changes (cleared wherever `take` changes them).
+    filtered: OnceLock<Option<(f64, SVector<f64, 9>)>>,
 }
 
 /// One coordinate moving as `offset + a cos(omega t) + b sin(omega t)`.
@@ -194,6 +198,7 @@ impl TargetTrack {
 
     /// [`TargetTrack::observe`], `located` saying whether vision located the target whole.
     fn take(&mut self, t: f64, m: SphereMeasurement, located: bool) {
+        self.filtered = OnceLock::new();
         if located && m.information.iter().all(|c| c.is_finite()) {
             let largest = m.information.symmetric_eigenvalues().max();
             self.located_scale = Some(match self.located_scale {
@@ -249,12 +254,14 @@ impl TargetTrack {
             self.seen.clear();
             for (ti, c) in std::mem::take(&mut self.challengers) {
                 self.seen.push_back((ti, c, true));
+                self.filtered = OnceLock::new();
                 self.remember(ti, &c);
             }
         } else {
             self.challengers.clear();
         }
         self.seen.push_back((t, m, located));
+        self.filtered = OnceLock::new();
         self.remember(t, &m);
         // The last TRACK_WINDOW_S of sightings, but never fewer than TRACK_MIN_KEPT: a sighting
         // after a long gap must not wipe the motion the track had before it. Nor fewer than
@@ -271,6 +278,7 @@ impl TargetTrack {
             whole -= usize::from(front_whole);
             self.seen.pop_front();
         }
+        self.filtered = OnceLock::new();
     }
 
     /// Adds a sighting to the periodic fit's history, and fits again when due.
@@ -547,6 +555,11 @@ impl TargetTrack {
     /// that a located sighting measures its best direction to [`LOCATED_SIGMA_M`], and a piece's
     /// has [`PIECE_BIAS_M`] more in every direction.
     fn filtered(&self) -> Option<(f64, SVector<f64, 9>)> {
+        *self.filtered.get_or_init(|| self.filter_window())
+    }
+
+    /// [`TargetTrack::filtered`], computed.
+    fn filter_window(&self) -> Option<(f64, SVector<f64, 9>)> {
         let (q, sigma_loc, sigma_bias) = (JERK_DENSITY, LOCATED_SIGMA_M, PIECE_BIAS_M);
         let (sigma_v0, sigma_a0) = (VELOCITY_PRIOR_M_S, ACCELERATION_PRIOR_M_S2);
         let largest = |m: &SphereMeasurement| m.information.symmetric_eigenvalues().max();
@@ -661,6 +674,7 @@ mod tests {
         fooled
             .seen
             .push_back((2.0, whole(path(2.0) + Vector3::new(1.0, 1.0, 0.0)), true));
+        fooled.filtered = OnceLock::new();
         assert!((fooled.predict(3.0).expect("tracked") - path(3.0)).norm() > 0.5);
     }
 
