@@ -26,7 +26,7 @@ use crate::vision::camera::triangulate;
 use crate::vision::sphere::{
     CENTRE_SIGMA_PX, MAX_REPROJECTION_PX, MAX_RIM_RMS_PX, MEASURE_PULL, MIN_RIM, MIN_RIM_SECTORS,
     MIN_VIEW_RIM, NEAR_MARGIN_PX, SphereMeasurement, SphereView, locate_sphere, measure_sphere,
-    rim_near, sectors,
+    regions_near, rim_near, sectors,
 };
 use crate::vision::{CameraCalibration, Region};
 
@@ -421,10 +421,8 @@ impl TargetLocator {
         let camera = self.cameras.get(c)?;
         let image = camera.project_sphere(&predicted, self.radius)?;
         let radius = image.radius();
-        let near: Vec<&Region> = regions
-            .iter()
-            .filter(|r| (r.blob.centroid - image.centre).norm() <= radius + PREDICTED_MARGIN_PX)
-            .collect();
+        let near: Vec<&Region> =
+            regions_near(regions, image.centre, radius, PREDICTED_MARGIN_PX).collect();
         let first = near.first()?;
         let mut bounds = first.blob.bounds.map(f64::from);
         for r in &near[1..] {

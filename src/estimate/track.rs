@@ -253,16 +253,12 @@ impl TargetTrack {
             }
             self.seen.clear();
             for (ti, c) in std::mem::take(&mut self.challengers) {
-                self.seen.push_back((ti, c, true));
-                self.filtered = OnceLock::new();
-                self.remember(ti, &c);
+                self.keep(ti, c, true);
             }
         } else {
             self.challengers.clear();
         }
-        self.seen.push_back((t, m, located));
-        self.filtered = OnceLock::new();
-        self.remember(t, &m);
+        self.keep(t, m, located);
         // The last TRACK_WINDOW_S of sightings, but never fewer than TRACK_MIN_KEPT: a sighting
         // after a long gap must not wipe the motion the track had before it. Nor fewer than
         // TRACK_MIN_WHOLE whole ones, within TRACK_MAX_WINDOW_S.
@@ -279,6 +275,14 @@ impl TargetTrack {
             self.seen.pop_front();
         }
         self.filtered = OnceLock::new();
+    }
+
+    /// Adds a sighting to the window (the filtered window cleared) and to the periodic fit's
+    /// history.
+    fn keep(&mut self, t: f64, m: SphereMeasurement, located: bool) {
+        self.seen.push_back((t, m, located));
+        self.filtered = OnceLock::new();
+        self.remember(t, &m);
     }
 
     /// Adds a sighting to the periodic fit's history, and fits again when due.

@@ -57,9 +57,7 @@ pub fn rim_near(
     margin: f64,
     behind: impl Fn(usize) -> bool,
 ) -> Vec<Vector2<f64>> {
-    regions
-        .iter()
-        .filter(|r| (r.blob.centroid - centre).norm() <= radius + margin)
+    regions_near(regions, centre, radius, margin)
         .flat_map(|r| {
             r.rim.iter().copied().chain(
                 r.against
@@ -69,6 +67,19 @@ pub fn rim_near(
             )
         })
         .collect()
+}
+
+/// The regions whose centroid lies on a disc of `radius` px about `centre`, give or take `margin`
+/// px: the pieces of a sphere whose image is predicted there.
+pub fn regions_near(
+    regions: &[crate::vision::Region],
+    centre: Vector2<f64>,
+    radius: f64,
+    margin: f64,
+) -> impl Iterator<Item = &crate::vision::Region> {
+    regions
+        .iter()
+        .filter(move |r| (r.blob.centroid - centre).norm() <= radius + margin)
 }
 
 /// How many of [`RIM_SECTORS`] equal sectors around `centre` the rim pixels reach into.
