@@ -73,25 +73,6 @@ impl ArmBodies {
         }
     }
 
-    /// Each solid at `q`: its segment's ends (m, robot frame) and its radius (m).
-    pub fn solids(
-        &self,
-        kinematics: &Kinematics,
-        q: &[f64],
-    ) -> Vec<(Point3<f64>, Point3<f64>, f64)> {
-        let pose = kinematics.forward(q);
-        self.bodies
-            .iter()
-            .map(|b| {
-                (
-                    kinematics.point(&pose, b.from),
-                    kinematics.point(&pose, b.to),
-                    b.radius,
-                )
-            })
-            .collect()
-    }
-
     /// Per camera, the fraction of the target's outline it sees past the arm at `q`, for a target
     /// at `target`: of points around the outline (as that camera sees it), those whose line of
     /// sight clears every solid of the arm, each counted smoothly (a logistic of the clearance,
@@ -103,7 +84,18 @@ impl ArmBodies {
         target: &Point3<f64>,
         view: &Viewpoints,
     ) -> Vec<f64> {
-        let solids = self.solids(kinematics, q);
+        let pose = kinematics.forward(q);
+        let solids: Vec<(Point3<f64>, Point3<f64>, f64)> = self
+            .bodies
+            .iter()
+            .map(|b| {
+                (
+                    kinematics.point(&pose, b.from),
+                    kinematics.point(&pose, b.to),
+                    b.radius,
+                )
+            })
+            .collect();
         view.cameras
             .iter()
             .map(|camera| {

@@ -45,14 +45,6 @@ pub const HIDDEN_MIN_SLACK_PX: f64 = 1.0;
 /// evenly over the disc, since the end effector's marker hides the target while the end effector
 /// is on it, off centre the same way frame after frame (docs/design.md).
 pub const HIDDEN_SPREAD: f64 = 1.5;
-/// Points on a hidden target's outline that the arm's solids must cover, for [`TargetLocator`]'s
-/// test of where the arm can hide it (with its centre).
-const ARM_COVER_SAMPLES: usize = 16;
-/// How far (in image radii of the target) from the predicted image centre that test looks.
-const ARM_SEARCH_RADII: f64 = 2.5;
-/// Past this image radius (px) of the target, that test is not made (its search grows as the
-/// square of the radius; the cameras see the target under 15 px).
-const ARM_MAX_IMAGE_RADIUS_PX: f64 = 40.0;
 
 /// How far (px) the extreme pixels of the target's colour near its prediction may spread past
 /// one image diameter and still be taken for pieces of it (the image radius is the prediction's).
@@ -75,9 +67,6 @@ pub struct MarkerScene {
     pub radii: Vec<f64>,
     /// Per camera, per marker: its image disc (centre, radius; px) where it was seen whole.
     pub discs: Vec<Vec<Option<ImageDisc>>>,
-    /// The arm's solids at the estimate, robot frame: each a segment (its ends, m) swept by a
-    /// radius (m), a sphere where both ends are one point. Empty where not known.
-    pub solids: Vec<(Point3<f64>, Point3<f64>, f64)>,
 }
 
 impl MarkerScene {
@@ -101,7 +90,6 @@ impl MarkerScene {
                         .collect()
                 })
                 .collect(),
-            solids: Vec::new(),
         }
     }
 }
@@ -407,10 +395,7 @@ impl TargetLocator {
                     .get(c)
                     .map(|d| d.iter().flatten().copied().collect())
                     .unwrap_or_default();
-                if let Some(m) = self
-                    .hidden_behind(c, predicted, held, &discs)
-                    .or_else(|| self.hidden_by_arm(c, predicted, held, &markers.solids))
-                {
+                if let Some(m) = self.hidden_behind(c, predicted, held, &discs) {
                     parts.push(m);
                     seen[c] = TargetSeen::Behind;
                 }
@@ -533,121 +518,6 @@ impl TargetLocator {
         Some(SphereMeasurement {
             centre,
             information,
-        })
-    }
-
-    /// The target hidden in camera `c` by the arm's `solids` (see [`MarkerScene::solids`]): of
-    /// the image centres near the predicted one whose whole disc the solids' images cover, those
-    /// connected to the nearest; their mean, with their spread, measures the two directions
-    /// across that line of sight, at the depth of `held` along it. `None` where no such centre is.
-    fn hidden_by_arm(
-        &self,
-        c: usize,
-        predicted: Point3<f64>,
-        held: Point3<f64>,
-        solids: &[(Point3<f64>, Point3<f64>, f64)],
-    ) -> Option<SphereMeasurement> {
-        let camera = self.cameras.get(c)?;
-        let image = camera.project_sphere(&predicted, self.radius)?;
-        let radius = image.radius();
-        if solids.is_empty() || !(radius.is_finite() && radius <= ARM_MAX_IMAGE_RADIUS_PX) {
-            return None;
-        }
-        let images: Vec<(Vector2<f64>, Vector2<f64>, f64)> = solids
-            .iter()
-            .filter_map(|(a, b, r)| {
-                let (da, db) = ((a - camera.position).norm(), (b - camera.position).norm());
-                // Only what lies nearer the camera than the target's far side hides it.
-                if da.min(db) - r > (predicted - camera.position).norm() + self.radius {
-                    return None;
-                }
-                let depth = (da + db) / 2.0;
-                Some((
-                    camera.project(a)?,
-                    camera.project(b)?,
-                    r * camera.fx / depth.max(1e-3),
-                ))
-            })
-            .collect();
-        let covered = |p: Vector2<f64>| {
-            images.iter().any(|(a, b, r)| {
-                let ab = b - a;
-                let t = ((p - a).dot(&ab) / ab.norm_squared().max(1e-12)).clamp(0.0, 1.0);
-                (p - (a + ab * t)).norm() <= *r
-            })
-        };
-        let samples: Vec<Vector2<f64>> = std::iter::once(Vector2::zeros())
-            .chain((0..ARM_COVER_SAMPLES).map(|k| {
-                let angle = std::f64::consts::TAU * k as f64 / ARM_COVER_SAMPLES as f64;
-                Vector2::new(angle.cos(), angle.sin()) * radius
-            }))
-            .collect();
-        let reach = (ARM_SEARCH_RADII * radius).ceil() as i64;
-        let side = (2 * reach + 1) as usize;
-        let at = |i: i64, j: i64| image.centre + Vector2::new(i as f64, j as f64);
-        let mut feasible = vec![false; side * side];
-        for j in -reach..=reach {
-            for i in -reach..=reach {
-                let u = at(i, j);
-                feasible[((j + reach) as usize) * side + (i + reach) as usize] =
-                    samples.iter().all(|s| covered(u + s));
-            }
-        }
-        // The feasible centres connected to the one nearest the prediction.
-        let nearest = (0..feasible.len())
-            .filter(|&k| feasible[k])
-            .min_by_key(|&k| {
-                let (i, j) = ((k % side) as i64 - reach, (k / side) as i64 - reach);
-                i * i + j * j
-            })?;
-        let mut stack = vec![nearest];
-        let mut member = vec![false; feasible.len()];
-        member[nearest] = true;
-        let mut points = Vec::new();
-        while let Some(k) = stack.pop() {
-            let (i, j) = ((k % side) as i64, (k / side) as i64);
-            points.push(at(i - reach, j - reach));
-            for (di, dj) in [(-1, 0), (1, 0), (0, -1), (0, 1)] {
-                let (ni, nj) = (i + di, j + dj);
-                if ni < 0 || nj < 0 || ni >= side as i64 || nj >= side as i64 {
-                    continue;
-                }
-                let n = nj as usize * side + ni as usize;
-                if feasible[n] && !member[n] {
-                    member[n] = true;
-                    stack.push(n);
-                }
-            }
-        }
-        let mean = points.iter().sum::<Vector2<f64>>() / points.len() as f64;
-        // Their half extent per image direction (3 variances, as of a uniform spread), widened
-        // as a marker's disc's is (HIDDEN_SPREAD): the noise of the image centre they measure.
-        let floor = HIDDEN_MIN_SLACK_PX.powi(2);
-        let covariance = points
-            .iter()
-            .map(|p| (p - mean) * (p - mean).transpose())
-            .sum::<nalgebra::Matrix2<f64>>()
-            * (3.0 / points.len() as f64)
-            + nalgebra::Matrix2::identity() * floor;
-        let weight =
-            (covariance * HIDDEN_SPREAD.powi(2) / CENTRE_SIGMA_PX.powi(2)).try_inverse()?;
-        let (origin, direction) = camera.back_project(&mean);
-        let depth = (held - origin).dot(&direction);
-        let centre = origin + direction.into_inner() * depth;
-        // The image's motion per metre at the centre.
-        let projected = camera.project(&centre)?;
-        let step = 1e-3;
-        let mut jacobian = nalgebra::Matrix2x3::zeros();
-        for k in 0..3 {
-            let mut moved = centre;
-            moved[k] += step;
-            jacobian.set_column(k, &((camera.project(&moved)? - projected) / step));
-        }
-        let information = jacobian.transpose() * weight * jacobian;
-        let pull = MEASURE_PULL * information.trace() / 3.0;
-        Some(SphereMeasurement {
-            centre,
-            information: information + Matrix3::identity() * pull,
         })
     }
 
@@ -929,7 +799,6 @@ mod tests {
             centres: vec![marker],
             radii: vec![0.3],
             discs: vec![vec![disc(&cams[0])], vec![None]],
-            solids: Vec::new(),
         };
         let predicted = centre + Vector3::new(0.1, 0.1, -0.1);
         let locator = TargetLocator::new(cams.clone(), 0.25);
@@ -958,50 +827,6 @@ mod tests {
                 .measurement,
             None
         );
-    }
-
-    #[test]
-    fn a_target_the_arm_hides_in_one_camera_is_measured_where_the_arm_can_hide_it() {
-        let centre = Point3::new(2.0, 3.0, 5.0);
-        let cams = cameras();
-        let v = views(&centre, 0.25);
-        // Camera1 sees nothing of it: a link (a capsule of radius 0.3 m, upright, 1 m in front of
-        // the target, 2 cm off across) hides it; no marker does. Camera2 sees its left third.
-        let (c2, r2) = v[1];
-        let regions = vec![
-            vec![],
-            vec![disc_region(c2, r2, |u, _| u > c2.x - 0.35 * r2)],
-        ];
-        let toward = (cams[0].position - centre).normalize();
-        let middle = centre + toward + Vector3::new(0.0, 0.02, 0.02);
-        let link = (
-            middle - Vector3::new(0.0, 0.0, 0.6),
-            middle + Vector3::new(0.0, 0.0, 0.6),
-            0.3,
-        );
-        let hiding = MarkerScene {
-            solids: vec![link],
-            ..MarkerScene::default()
-        };
-        let predicted = centre + Vector3::new(0.1, 0.1, -0.1);
-        let locator = TargetLocator::new(cams.clone(), 0.25);
-        let mut track = TargetTrack::default();
-        track.observe_position(0.0, predicted);
-        let seen = locator.locate(&regions, &track, 0.1, &hiding);
-        let states: Vec<TargetSeen> = seen.sightings.iter().map(|s| s.seen).collect();
-        assert_eq!(states, [TargetSeen::Behind, TargetSeen::Piece]);
-        // The link bounds y (across it in camera1) to where it can hide the whole disc.
-        let error = seen.measurement.expect("measured").centre - centre;
-        assert!(error.x.abs() < 0.01 && error.y.abs() < 0.05, "{error}");
-        // A link behind the target hides nothing: y stays where it was predicted.
-        let behind = centre - toward * 2.0;
-        let hiding = MarkerScene {
-            solids: vec![(behind, behind + Vector3::new(0.0, 0.0, 0.6), 0.3)],
-            ..MarkerScene::default()
-        };
-        let seen = locator.locate(&regions, &track, 0.1, &hiding);
-        let error = seen.measurement.expect("measured").centre - centre;
-        assert!(error.y > 0.08, "{error}");
     }
 
     #[test]

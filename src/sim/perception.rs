@@ -9,7 +9,6 @@ use super::model::{ActiveScenario, RobotModel};
 use super::restart::{Restart, RestartSet};
 use super::timing::StageTimes;
 use crate::PipelineStage;
-use crate::control::ArmBodies;
 use crate::estimate::target::{MarkerScene, TargetLocator, TargetObservation};
 use crate::estimate::track::TargetTrack;
 use crate::estimate::{EstimatorConfig, JointEstimate, JointEstimator};
@@ -34,8 +33,6 @@ pub struct Perception {
     pub estimator: JointEstimator,
     /// Finds the target sphere, when the scenario has one: its palette index and the locator.
     pub target: Option<(usize, TargetLocator)>,
-    /// The arm's solids, for where they can hide the target.
-    pub bodies: ArmBodies,
 }
 
 /// The target's track, in scenarios with a target: fed by every sighting in the Estimate stage,
@@ -174,7 +171,6 @@ pub fn setup_perception(
             estimator_config(&model, &scenario),
         ),
         target,
-        bodies: ArmBodies::new(&model.description, &model.kinematics),
     });
 }
 
@@ -237,17 +233,13 @@ pub fn estimate_joints(
     tracking: Option<ResMut<TargetTracking>>,
     mut latest: ResMut<LatestEstimate>,
     mut estimated: ResMut<EstimatedPairs>,
-    model: Res<RobotModel>,
 ) {
     estimated.pairs.clear();
     let Some(mut perception) = perception else {
         return;
     };
     let Perception {
-        estimator,
-        target,
-        bodies,
-        ..
+        estimator, target, ..
     } = &mut *perception;
     let mut tracking = tracking;
     for pair in &segmented.pairs {
@@ -264,10 +256,7 @@ pub fn estimate_joints(
                         .collect();
                     // The markers as estimated: the target hides behind the end effector's when the
                     // end effector is on it. Where the track predicts it, pieces of it count.
-                    let markers = MarkerScene {
-                        solids: bodies.solids(&model.kinematics, &estimate.q),
-                        ..MarkerScene::of(estimator, &estimate)
-                    };
+                    let markers = MarkerScene::of(estimator, &estimate);
                     let seen = locator.locate(&regions, &tracking.track, pair.time, &markers);
                     tracking
                         .track
