@@ -20,11 +20,18 @@
 //!   steady offset from the reference as the estimate sees it (the motors sag under gravity) is
 //!   learnt and added to the reference, so a steady lag of the motors is corrected rather than
 //!   kept.
+//! - **Branch changes planned ahead.** Where the track foresees the target's motion (a periodic
+//!   one) and no joint is to spare, the branch changes out of reach are planned over its path up
+//!   to a minute ahead (or to the run's end), by dynamic programming over the closest poses
+//!   (`branches`): a change costs how far the end effector strays while it swings, so the cheap
+//!   ones are taken seconds early, and a joint may be held at its limit while the target draws
+//!   away rather than flip the arm.
 //! - **Redundancy.** With more free joints than the three position coordinates, the null space of
 //!   the step pulls each joint towards the middle of its range, and, given where the cameras are,
 //!   moves the arm out of their lines of sight to the target's outline ([`view`]), so that the
 //!   arm does not hide the target it follows.
 
+mod branches;
 mod config;
 mod null_space;
 mod plan;
@@ -42,9 +49,25 @@ mod tests {
     use crate::estimate::track::TargetTrack;
     use crate::robot::{IkOptions, Kinematics, RobotDescription};
 
-    /// What `track` predicts for a control period from `now`.
-    fn ahead(track: &TargetTrack, now: f64, period: f64) -> TargetAhead {
-        TargetAhead::predicted(now, period, |t| track.predict(t))
+    /// What `track` predicts for a control period from `now`, as the Control stage hands it to
+    /// `c`, for a run with no end.
+    fn ahead(track: &TargetTrack, c: &JacobianController, now: f64, period: f64) -> TargetAhead {
+        ahead_until(track, c, now, period, f64::INFINITY)
+    }
+
+    /// As [`ahead`], for a run that ends at `end`.
+    fn ahead_until(
+        track: &TargetTrack,
+        c: &JacobianController,
+        now: f64,
+        period: f64,
+        end: f64,
+    ) -> TargetAhead {
+        let target = TargetAhead::predicted(now, period, |t| track.predict(t));
+        match track.foresees() {
+            true => target.foreseen(now, c.path_due(now), end, |times| track.foresee(times)),
+            false => target,
+        }
     }
     use std::f64::consts::{FRAC_PI_2, PI};
 
@@ -88,7 +111,8 @@ mod tests {
             let frame_time = t - latency;
             let q_seen = c.reference(frame_time);
             track.observe_position(frame_time, target(frame_time));
-            let step = c.plan(t, period, frame_time, &q_seen, ahead(&track, t, period));
+            let view = ahead_until(&track, &c, t, period, seconds);
+            let step = c.plan(t, period, frame_time, &q_seen, view);
             assert!(step.reference.iter().all(|q| q.is_finite()));
             for (q, (lo, hi)) in step.reference.iter().zip(k.limits()) {
                 assert!(*q >= lo - 1e-12 && *q <= hi + 1e-12);
@@ -168,7 +192,7 @@ mod tests {
             let seen = t - 2.0 * period;
             let q = c.reference(seen);
             track.observe_position(seen, goal);
-            c.plan(t, period, seen, &q, ahead(&track, t, period));
+            c.plan(t, period, seen, &q, ahead(&track, &c, t, period));
         }
         c
     }
@@ -361,21 +385,21 @@ mod tests {
             0.1,
             0.0,
             &[f64::NAN, 0.0, f64::INFINITY, 0.0],
-            ahead(&track, 0.1, 0.1),
+            ahead(&track, &c, 0.1, 0.1),
         );
         assert!(step.reference.iter().all(|q| q.is_finite()));
         track.observe_position(0.2, Point3::new(f64::NAN, 0.0, 0.0));
         track.observe_position(0.2, Point3::new(1.0, 1.0, 6.0));
-        let step = c.plan(0.3, 0.1, 0.2, &[0.0; 4], ahead(&track, 0.3, 0.1));
+        let step = c.plan(0.3, 0.1, 0.2, &[0.0; 4], ahead(&track, &c, 0.3, 0.1));
         assert!(step.reference.iter().all(|q| q.is_finite()));
     }
 
     #[test]
     fn on_the_assignments_path_the_arm_is_on_the_target_or_as_close_as_it_can_be() {
         // Joint2 frozen, a perfect plant and view, the assignment's 120 s: in reach the end
-        // effector is on the target; out of reach, it holds the closest pose but for the swings
-        // that joint1's limits force (five here, each under a second, the end effector far from
-        // the target while it swings).
+        // effector is on the target; out of reach, it holds the closest pose but for the branch
+        // changes that joint1's limits force, planned over the foreseen path (without the plan,
+        // 0.169 m RMS beyond the closest; perfect foresight of any motion, 0.13 - 0.14 m).
         let robot = robot();
         let k = Kinematics::new(&robot);
         let reach = crate::robot::Reach::new(&k, &[false, true, false, false]);
@@ -396,6 +420,6 @@ mod tests {
         let rms = |v: &[f64]| (v.iter().map(|x| x * x).sum::<f64>() / v.len() as f64).sqrt();
         assert!(in_reach.len() > 700, "{} frames in reach", in_reach.len());
         assert!(rms(&in_reach) < 0.002, "in reach {} m RMS", rms(&in_reach));
-        assert!(rms(&excess) < 0.2, "excess {} m RMS", rms(&excess));
+        assert!(rms(&excess) < 0.15, "excess {} m RMS", rms(&excess));
     }
 }

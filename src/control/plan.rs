@@ -6,6 +6,7 @@ use std::f64::consts::{FRAC_PI_2, TAU};
 
 use nalgebra::Point3;
 
+use super::branches::{self, BranchDecision, BranchPlanner};
 use super::config::ControllerConfig;
 use super::null_space::SelfMotion;
 use super::view::ArmBodies;
@@ -55,12 +56,18 @@ pub struct ControlStep {
 
 /// Where the target's track puts the target at the start and at the end of a control period
 /// (none before it has been seen): the controller's view of the target.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[derive(Clone, Debug, Default, PartialEq)]
 pub struct TargetAhead {
     /// At the start of the period (now).
     pub now: Option<Point3<f64>>,
     /// At its end.
     pub next: Option<Point3<f64>>,
+    /// Whether the track foresees the target's motion (a periodic one): the branch plan then
+    /// decides the arm's branch changes.
+    pub foreseen: bool,
+    /// Where the track puts the target every 0.2 s from now on for a minute (or to the run's
+    /// end), when a branch plan is due ([`JacobianController::path_due`]); else empty.
+    pub path: Vec<Point3<f64>>,
 }
 
 impl TargetAhead {
@@ -69,7 +76,35 @@ impl TargetAhead {
         Self {
             now: predict(now),
             next: predict(now + period),
+            foreseen: false,
+            path: Vec::new(),
         }
+    }
+
+    /// This view for a track that foresees the target's motion, with the path ahead from `now`
+    /// filled in by `foresee` (where the target will be at each of the times it is handed) if
+    /// `due`: a minute ahead, or up to `end` (the run's end: nothing after it counts) if that
+    /// comes sooner and is still ahead.
+    pub fn foreseen(
+        mut self,
+        now: f64,
+        due: bool,
+        end: f64,
+        foresee: impl FnOnce(&[f64]) -> Vec<Point3<f64>>,
+    ) -> Self {
+        self.foreseen = true;
+        if due {
+            let until = match end - now >= branches::STEP_S {
+                true => (end - now).min(branches::HORIZON_S),
+                false => branches::HORIZON_S,
+            };
+            let samples = (until / branches::STEP_S + 1e-9).floor() as usize;
+            let times: Vec<f64> = (0..=samples)
+                .map(|k| now + k as f64 * branches::STEP_S)
+                .collect();
+            self.path = foresee(&times);
+        }
+        self
     }
 }
 
@@ -94,6 +129,9 @@ pub struct JacobianController {
     /// Per joint, the arm's steady offset from its reference as the estimate sees it (rad),
     /// learnt over [`ControllerConfig::offset_time_s`].
     offset: Vec<f64>,
+    /// The branch plan over the target's foreseen path, and when it was made; `None` where none
+    /// is made (the rule of [`JacobianController::solve`] decides there).
+    decision: Option<(f64, BranchDecision)>,
 }
 
 /// The learnt steady offset of a joint is at most this (rad): a sag, not a lost joint.
@@ -116,6 +154,8 @@ const WAIT_M: f64 = 0.5;
 const WAIT_ROOM_RAD: f64 = 0.6;
 /// A branch change is over once every joint of the reference is this near the solution (rad).
 const SWING_DONE_RAD: f64 = 0.05;
+/// The branch plan is made again this often (s).
+const REPLAN_S: f64 = 1.0;
 /// Poses within this distance (m) of the closest count as equally close.
 const HOLD_TIE_M: f64 = 0.02;
 
@@ -149,7 +189,21 @@ impl JacobianController {
             reached: false,
             swinging: false,
             offset: vec![0.0; n],
+            decision: None,
         }
+    }
+
+    /// Whether a branch plan is due at `now`, for a view of the target with its path ahead: an
+    /// arm with no joint to spare, out of reach, not changing branch, and a second after the last
+    /// plan (or with none).
+    pub fn path_due(&self, now: f64) -> bool {
+        !self.self_motion().redundant()
+            && !self.reached
+            && !self.swinging
+            && self
+                .decision
+                .as_ref()
+                .is_none_or(|(at, _)| now - at >= REPLAN_S - 1e-9)
     }
 
     /// The joint reference at time `t` (rad): what the motors should hold now.
@@ -215,14 +269,24 @@ impl JacobianController {
                         start.iter_mut().zip(pull).for_each(|(q, p)| *q += p);
                     }
                 }
-                let (solution_now, switched) = self.solve(&here, &start);
+                // A redundant arm waits out of reach where it has room instead (see `solve`).
+                let planning = target.foreseen && !self.self_motion().redundant();
+                let view = (planning, target.path.as_slice());
+                let (solution_now, switched) = match self.planned(now, &here, &start, view) {
+                    Some(planned) => planned,
+                    None => self.solve(&here, &start),
+                };
                 // A branch change goes at the swing speeds until the reference gets there.
                 let left = (0..n)
                     .map(|i| (solution_now[i] - r_now[i]).abs())
                     .fold(0.0, f64::max);
                 self.swinging = switched || self.swinging && left > SWING_DONE_RAD;
                 self.reached = (self.kinematics.end_effector(&solution_now) - here).norm() <= 1e-3;
-                let (solution_next, _) = self.solve(&next, &solution_now);
+                // Where the path is foreseen, the branch plan alone changes branch.
+                let (solution_next, _) = match planning {
+                    true => self.local(&next, &solution_now),
+                    false => self.solve(&next, &solution_now),
+                };
                 let lag = self.lag(&q_now, &r_now);
                 // Learnt only while the arm is on a target it reaches: on the way there, at
                 // the speed limits, the lag is the motors' dynamic lag, not a steady offset.
@@ -259,6 +323,59 @@ impl JacobianController {
             target: target_now,
             reference: to,
         }
+    }
+
+    /// Out of reach on the arm's branch, with the target's path foreseen (`foreseen`, for an arm
+    /// with no joint to spare): the pose the branch plan
+    /// puts the arm in for `goal` (from `q`), and whether it is on another branch. The plan is
+    /// made whenever the path comes with the view (see [`JacobianController::path_due`]).
+    fn planned(
+        &mut self,
+        now: f64,
+        goal: &Point3<f64>,
+        q: &[f64],
+        (foreseen, path): (bool, &[Point3<f64>]),
+    ) -> Option<(Vec<f64>, bool)> {
+        if !foreseen {
+            self.decision = None;
+            return None;
+        }
+        let local = self.kinematics.solve_ik(goal, q, &self.config.local_ik());
+        if local.converged {
+            self.decision = None;
+            return None;
+        }
+        // A change is seen through before the next plan.
+        if self.swinging {
+            return Some((local.q, false));
+        }
+        if !path.is_empty() {
+            let planner = BranchPlanner {
+                kinematics: &self.kinematics,
+                reach: &self.reach,
+                local: self.config.local_ik(),
+                speeds: &self.config.swing_velocity_limits,
+                follow_speeds: &self.config.velocity_limits,
+            };
+            self.decision = planner
+                .decide(&self.reference(now), q, path)
+                .map(|d| (now, d));
+        }
+        match self.decision.as_ref() {
+            Some((at, BranchDecision::Change { after_s, pose })) if now >= at + after_s - 1e-9 => {
+                let (q, _) = self.local(goal, &pose.clone());
+                self.decision = None;
+                Some((q, true))
+            }
+            _ => Some((local.q, false)),
+        }
+    }
+
+    /// The local solve for `goal` from `q`: the nearest pose on its branch that reaches it, or
+    /// the closest from there; and whether it reaches it.
+    fn local(&self, goal: &Point3<f64>, q: &[f64]) -> (Vec<f64>, bool) {
+        let local = self.kinematics.solve_ik(goal, q, &self.config.local_ik());
+        (local.q, local.converged)
     }
 
     /// Joint angles that put the end effector on `goal`, nearest `q` on its branch, or the closest

@@ -447,6 +447,35 @@ impl TargetTrack {
         self.predict(t_last)
     }
 
+    /// Whether every coordinate moves by a fitted periodic motion: the track foresees the target
+    /// (see [`TargetTrack::foresee`]).
+    pub fn foresees(&self) -> bool {
+        !self.seen.is_empty() && self.periodic.iter().all(Option::is_some)
+    }
+
+    /// Where the target will be at each of `times`, where every coordinate moves by a fitted
+    /// periodic motion: as [`TargetTrack::predict`] has it, with no limit on how far ahead (the
+    /// track's foresight, for planning); empty otherwise.
+    pub fn foresee(&self, times: &[f64]) -> Vec<Point3<f64>> {
+        if !self.foresees() {
+            return Vec::new();
+        }
+        let weights: Vec<Option<Vector3<f64>>> = self
+            .seen
+            .iter()
+            .map(|(_, m, _)| coordinate_weights(m))
+            .collect();
+        times
+            .iter()
+            .map(|&t| {
+                Point3::from(Vector3::from_fn(|axis, _| {
+                    let p = self.periodic[axis].expect("checked above");
+                    p.at(t) + self.deviation(axis, &p, t, &weights)
+                }))
+            })
+            .collect()
+    }
+
     /// Where the target is at time `t`: per coordinate, the periodic motion where it was fitted,
     /// corrected by the recent sightings' deviation from it; the local fit of the recent
     /// sightings for the others.
@@ -826,6 +855,20 @@ mod tests {
             .map(|t| (track.predict_locally(t).expect("tracked") - spec_path(t)).norm())
             .fold(0.0, f64::max);
         assert!(worst_locally > 0.05, "local fit: {worst_locally} m off");
+        // Foreseen a minute ahead, past the prediction's 20 s, for planning.
+        let times: Vec<f64> = (0..=300).map(|k| 60.0 + k as f64 * 0.2).collect();
+        let path = track.foresee(&times);
+        assert!(track.foresees());
+        assert_eq!(path.len(), times.len());
+        let worst_ahead = times
+            .iter()
+            .zip(&path)
+            .map(|(&t, p)| (p - spec_path(t)).norm())
+            .fold(0.0, f64::max);
+        assert!(
+            worst_ahead < 0.02,
+            "foreseen: {worst_ahead} m off within 60 s"
+        );
     }
 
     #[test]
@@ -838,6 +881,8 @@ mod tests {
         let (t, p) = (61.0, track.predict(61.0).expect("tracked"));
         let local = track.predict_locally(t).expect("tracked");
         assert_eq!((p.x, p.y), (local.x, local.y));
+        assert!(!track.foresees());
+        assert!(track.foresee(&[61.0]).is_empty());
         // Too short a history for any periodic fit.
         let track = seen_in_bursts(spec_path, PERIODIC_MIN_SPAN_S - 1.0);
         assert_eq!(track.periodic, [None; 3]);

@@ -25,6 +25,8 @@ pub struct Control {
     pub last: Option<ControlStep>,
     /// Seconds between two frame pairs: the control period.
     pub period: f64,
+    /// When the scenario ends (sim s): the branch plan looks no further.
+    pub end: f64,
 }
 
 /// Adds the Control stage. Needs the perception plugin for its input; without one the arm holds
@@ -71,6 +73,7 @@ pub fn setup_control(
         used: None,
         last: None,
         period: clock.capture_period(),
+        end: scenario.scenario.duration,
     });
 }
 
@@ -94,8 +97,14 @@ pub fn control_joints(
         && control.used.is_none_or(|used| *t > used)
     {
         let period = control.period;
+        let due = control.controller.path_due(now);
         let target = tracking.map_or_else(TargetAhead::default, |tracking| {
-            TargetAhead::predicted(now, period, |t| tracking.track.predict(t))
+            let track = &tracking.track;
+            let target = TargetAhead::predicted(now, period, |t| track.predict(t));
+            match track.foresees() {
+                true => target.foreseen(now, due, control.end, |times| track.foresee(times)),
+                false => target,
+            }
         });
         let step = control
             .controller
