@@ -31,7 +31,7 @@ pub enum BranchDecision {
     /// Stay on the branch it is on over the whole horizon, even held at a limit.
     Stay,
     /// Stay until `after_s` from now, then change to the branch of `pose` (a closest pose to the
-    /// target then).
+    /// target a sample later, where the plan's motion ends).
     Change {
         /// When (s from now).
         after_s: f64,
@@ -133,7 +133,8 @@ impl BranchPlanner<'_> {
         }
         chain.reverse();
         // The first change along the plan: off the arm's own branch at the first sample, or a
-        // motion faster than following allows.
+        // motion faster than following allows, started where the plan starts it (a sample before
+        // the pose it goes to).
         if chain[0] != 0 {
             return Some(BranchDecision::Change {
                 after_s: 0.0,
@@ -148,7 +149,7 @@ impl BranchPlanner<'_> {
         Some(match change {
             None => BranchDecision::Stay,
             Some(k) => BranchDecision::Change {
-                after_s: k as f64 * STEP_S,
+                after_s: (k - 1) as f64 * STEP_S,
                 pose: layers[k].0[chain[k]].q.clone(),
             },
         })

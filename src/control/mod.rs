@@ -64,7 +64,7 @@ mod tests {
         end: f64,
     ) -> TargetAhead {
         let target = TargetAhead::predicted(now, period, |t| track.predict(t));
-        match track.foresees() {
+        match track.foresees(now) {
             true => target.foreseen(now, c.path_due(now), end, |times| track.foresee(times)),
             false => target,
         }

@@ -55,7 +55,8 @@ pub struct ControlStep {
 }
 
 /// Where the target's track puts the target at the start and at the end of a control period
-/// (none before it has been seen): the controller's view of the target.
+/// (none before it has been seen), and whether and where it foresees the target's path: the
+/// controller's view of the target.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct TargetAhead {
     /// At the start of the period (now).
@@ -84,7 +85,7 @@ impl TargetAhead {
     /// This view for a track that foresees the target's motion, with the path ahead from `now`
     /// filled in by `foresee` (where the target will be at each of the times it is handed) if
     /// `due`: a minute ahead, or up to `end` (the run's end: nothing after it counts) if that
-    /// comes sooner and is still ahead.
+    /// comes sooner and is at least a sample ahead; closer to the end, or past it, a minute.
     pub fn foreseen(
         mut self,
         now: f64,
@@ -282,6 +283,10 @@ impl JacobianController {
                     .fold(0.0, f64::max);
                 self.swinging = switched || self.swinging && left > SWING_DONE_RAD;
                 self.reached = (self.kinematics.end_effector(&solution_now) - here).norm() <= 1e-3;
+                // On the target, no plan made out of reach holds any more.
+                if self.reached {
+                    self.decision = None;
+                }
                 // Where the path is foreseen, the branch plan alone changes branch.
                 let (solution_next, _) = match planning {
                     true => self.local(&next, &solution_now),
@@ -326,9 +331,9 @@ impl JacobianController {
     }
 
     /// Out of reach on the arm's branch, with the target's path foreseen (`foreseen`, for an arm
-    /// with no joint to spare): the pose the branch plan
-    /// puts the arm in for `goal` (from `q`), and whether it is on another branch. The plan is
-    /// made whenever the path comes with the view (see [`JacobianController::path_due`]).
+    /// with no joint to spare): the pose the branch plan puts the arm in for `goal` (from `q`),
+    /// and whether it is on another branch. The plan is made whenever the path comes with the
+    /// view (see [`JacobianController::path_due`]).
     fn planned(
         &mut self,
         now: f64,

@@ -447,17 +447,21 @@ impl TargetTrack {
         self.predict(t_last)
     }
 
-    /// Whether every coordinate moves by a fitted periodic motion: the track foresees the target
-    /// (see [`TargetTrack::foresee`]).
-    pub fn foresees(&self) -> bool {
-        !self.seen.is_empty() && self.periodic.iter().all(Option::is_some)
+    /// Whether the track foresees the target at `now` (see [`TargetTrack::foresee`]): every
+    /// coordinate moves by a fitted periodic motion, and the target was seen within the
+    /// periodic fit's reach ([`TargetTrack::predict`] uses it at `now`).
+    pub fn foresees(&self, now: f64) -> bool {
+        self.seen
+            .back()
+            .is_some_and(|&(t_last, _, _)| now - t_last <= PERIODIC_MAX_EXTRAPOLATION_S)
+            && self.periodic.iter().all(Option::is_some)
     }
 
-    /// Where the target will be at each of `times`, where every coordinate moves by a fitted
-    /// periodic motion: as [`TargetTrack::predict`] has it, with no limit on how far ahead (the
-    /// track's foresight, for planning); empty otherwise.
+    /// Where the target will be at each of `times` (the first of them now), where the track
+    /// foresees it ([`TargetTrack::foresees`]): as [`TargetTrack::predict`] has it, with no limit
+    /// on how far ahead (for planning); empty otherwise.
     pub fn foresee(&self, times: &[f64]) -> Vec<Point3<f64>> {
-        if !self.foresees() {
+        if !times.first().is_some_and(|&now| self.foresees(now)) {
             return Vec::new();
         }
         let weights: Vec<Option<Vector3<f64>>> = self
@@ -858,7 +862,8 @@ mod tests {
         // Foreseen a minute ahead, past the prediction's 20 s, for planning.
         let times: Vec<f64> = (0..=300).map(|k| 60.0 + k as f64 * 0.2).collect();
         let path = track.foresee(&times);
-        assert!(track.foresees());
+        assert!(track.foresees(60.0));
+        assert!(!track.foresees(81.0), "not 20 s past the last sighting");
         assert_eq!(path.len(), times.len());
         let worst_ahead = times
             .iter()
@@ -881,7 +886,7 @@ mod tests {
         let (t, p) = (61.0, track.predict(61.0).expect("tracked"));
         let local = track.predict_locally(t).expect("tracked");
         assert_eq!((p.x, p.y), (local.x, local.y));
-        assert!(!track.foresees());
+        assert!(!track.foresees(61.0));
         assert!(track.foresee(&[61.0]).is_empty());
         // Too short a history for any periodic fit.
         let track = seen_in_bursts(spec_path, PERIODIC_MIN_SPAN_S - 1.0);
