@@ -22,7 +22,7 @@
 //!   kept.
 //! - **Branch changes planned ahead.** Where the track foresees the target's motion (a periodic
 //!   one) and no joint is to spare, the branch changes out of reach are planned over its path up
-//!   to a minute ahead (or to the run's end), by dynamic programming over the closest poses
+//!   to a minute ahead (or to the scenario's end), by dynamic programming over the closest poses
 //!   (`branches`): a change costs how far the end effector strays while it swings, so the cheap
 //!   ones are taken seconds early, and a joint may be held at its limit while the target draws
 //!   away rather than flip the arm.

@@ -195,9 +195,6 @@ pub fn run(options: &RunOptions) -> Result<Summary, RunError> {
             keep_rows: None,
         },
     )?;
-    // The controller's branch plan looks no further than the run's end.
-    sim.app_mut()
-        .insert_resource(crate::sim::control::RunEnd(duration));
     if let Some(recording) = &options.recording {
         sim.record(recording)?;
         if let Some(port) = sim.live_port() {

@@ -25,12 +25,9 @@ pub struct Control {
     pub last: Option<ControlStep>,
     /// Seconds between two frame pairs: the control period.
     pub period: f64,
+    /// When the scenario ends (sim s): the branch plan looks no further.
+    pub end: f64,
 }
-
-/// When the run ends (sim s), where that is known (a headless run of a set length): the branch
-/// plan looks no further, nothing after it counting. Without it the plan looks its full minute.
-#[derive(Resource, Clone, Copy, Debug, PartialEq)]
-pub struct RunEnd(pub f64);
 
 /// Adds the Control stage. Needs the perception plugin for its input; without one the arm holds
 /// its start pose.
@@ -76,17 +73,14 @@ pub fn setup_control(
         used: None,
         last: None,
         period: clock.capture_period(),
+        end: scenario.scenario.duration,
     });
 }
 
 /// Plans from a new estimate, if one came, steering for where perception's track puts the target,
 /// then commands every joint along the reference for the next physics step.
 pub fn control_joints(
-    (clock, manual, run_end): (
-        Res<SimClock>,
-        Option<Res<JointOverride>>,
-        Option<Res<RunEnd>>,
-    ),
+    (clock, manual): (Res<SimClock>, Option<Res<JointOverride>>),
     (latest, tracking): (Option<Res<LatestEstimate>>, Option<Res<TargetTracking>>),
     control: Option<ResMut<Control>>,
     mut joints: Query<(&RobotJoint, &mut JointCommand)>,
@@ -104,7 +98,7 @@ pub fn control_joints(
     {
         let period = control.period;
         let due = control.controller.path_due(now);
-        let end = run_end.map_or(f64::INFINITY, |e| e.0);
+        let end = control.end;
         let target = tracking.map_or_else(TargetAhead::default, |tracking| {
             let track = &tracking.track;
             let target = TargetAhead::predicted(now, period, |t| track.predict(t));
