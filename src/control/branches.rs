@@ -82,16 +82,7 @@ impl BranchPlanner<'_> {
         }
         // The arm's own branch is the first pose of the first layer (the continuation of `here`).
         let (first_poses, first_closest) = &layers[0];
-        let weigh = |p: &Pose, closest: f64| {
-            p.off
-                * p.off
-                * STEP_S
-                * if closest <= REACH_TOLERANCE_M {
-                    IN_REACH_WEIGHT
-                } else {
-                    1.0
-                }
-        };
+        let weigh = |p: &Pose, closest: f64| p.off * p.off * STEP_S * reach_weight(closest);
         let closests: Vec<f64> = layers.iter().map(|l| l.1).collect();
         let ahead = Ahead {
             path,
@@ -216,13 +207,18 @@ impl BranchPlanner<'_> {
             let q: Vec<f64> = a.iter().zip(b).map(|(x, y)| x + (y - x) * s).collect();
             let (target, closest) = ahead.at(start as f64 + s);
             let stray = ((self.kinematics.end_effector(&q) - target).norm() - closest).max(0.0);
-            let weight = match closest <= REACH_TOLERANCE_M {
-                true => IN_REACH_WEIGHT,
-                false => 1.0,
-            };
-            sum += weight * stray * stray;
+            sum += reach_weight(closest) * stray * stray;
         }
         time * sum / MOTION_SAMPLES as f64
+    }
+}
+
+/// How much straying from the target weighs where the closest any pose gets is `closest` (m):
+/// [`IN_REACH_WEIGHT`] in reach, else 1.
+fn reach_weight(closest: f64) -> f64 {
+    match closest <= REACH_TOLERANCE_M {
+        true => IN_REACH_WEIGHT,
+        false => 1.0,
     }
 }
 

@@ -332,8 +332,8 @@ impl JacobianController {
 
     /// Out of reach on the arm's branch, with the target's path foreseen (`foreseen`, for an arm
     /// with no joint to spare): the pose the branch plan puts the arm in for `goal` (from `q`),
-    /// and whether it is on another branch. The plan is made whenever the path comes with the
-    /// view (see [`JacobianController::path_due`]).
+    /// and whether it is on another branch (`None` where the path is not foreseen). The plan is
+    /// made whenever the path comes with the view (see [`JacobianController::path_due`]).
     fn planned(
         &mut self,
         now: f64,
@@ -346,9 +346,10 @@ impl JacobianController {
             return None;
         }
         let local = self.kinematics.solve_ik(goal, q, &self.config.local_ik());
+        // In reach on its branch: what `solve` gives too, without solving again.
         if local.converged {
             self.decision = None;
-            return None;
+            return Some((local.q, false));
         }
         // A change is seen through before the next plan.
         if self.swinging {
@@ -368,7 +369,7 @@ impl JacobianController {
         }
         match self.decision.as_ref() {
             Some((at, BranchDecision::Change { after_s, pose })) if now >= at + after_s - 1e-9 => {
-                let (q, _) = self.local(goal, &pose.clone());
+                let (q, _) = self.local(goal, pose);
                 self.decision = None;
                 Some((q, true))
             }

@@ -464,20 +464,36 @@ impl TargetTrack {
         if !times.first().is_some_and(|&now| self.foresees(now)) {
             return Vec::new();
         }
-        let weights: Vec<Option<Vector3<f64>>> = self
-            .seen
-            .iter()
-            .map(|(_, m, _)| coordinate_weights(m))
-            .collect();
+        let weights = self.window_weights();
         times
             .iter()
             .map(|&t| {
                 Point3::from(Vector3::from_fn(|axis, _| {
                     let p = self.periodic[axis].expect("checked above");
-                    p.at(t) + self.deviation(axis, &p, t, &weights)
+                    self.periodic_at(axis, &p, t, &weights)
                 }))
             })
             .collect()
+    }
+
+    /// Per sighting in the window, the weight of each coordinate ([`coordinate_weights`]).
+    fn window_weights(&self) -> Vec<Option<Vector3<f64>>> {
+        self.seen
+            .iter()
+            .map(|(_, m, _)| coordinate_weights(m))
+            .collect()
+    }
+
+    /// Coordinate `axis` at `t` by its periodic motion `p`, corrected by the recent sightings'
+    /// deviation from it; `weights` as [`TargetTrack::window_weights`] gives them.
+    fn periodic_at(
+        &self,
+        axis: usize,
+        p: &Periodic,
+        t: f64,
+        weights: &[Option<Vector3<f64>>],
+    ) -> f64 {
+        p.at(t) + self.deviation(axis, p, t, weights)
     }
 
     /// Where the target is at time `t`: per coordinate, the periodic motion where it was fitted,
@@ -494,14 +510,10 @@ impl TargetTrack {
             false => None,
         };
         // Per sighting in the window, the weight of each coordinate, once for all three.
-        let weights: Vec<Option<Vector3<f64>>> = self
-            .seen
-            .iter()
-            .map(|(_, m, _)| coordinate_weights(m))
-            .collect();
+        let weights = self.window_weights();
         Some(Point3::from(Vector3::from_fn(|axis, _| {
             match self.periodic[axis] {
-                Some(p) => p.at(t) + self.deviation(axis, &p, t, &weights),
+                Some(p) => self.periodic_at(axis, &p, t, &weights),
                 // Made above whenever a coordinate has no periodic motion.
                 None => local.map_or(f64::NAN, |l| l[axis]),
             }
