@@ -80,8 +80,15 @@ pub fn write_summary_markdown(path: &Path, summary: &Summary) -> Result<(), Repo
             .map(|(how, f)| {
                 format!(
                     "{how} {} frames, the track {:.4} m RMS off (over {}), located in {} at {:.4} m \
-                     RMS",
-                    f.frames, f.track_rms_m, f.track_frames, f.located_frames, f.located_rms_m
+                     RMS, in reach {} (end effector {:.4} m RMS off, the track {:.4} m)",
+                    f.frames,
+                    f.track_rms_m,
+                    f.track_frames,
+                    f.located_frames,
+                    f.located_rms_m,
+                    f.reachable_frames,
+                    f.reachable_rms_m,
+                    f.reachable_track_rms_m
                 )
             })
             .collect();

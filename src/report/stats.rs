@@ -132,6 +132,14 @@ pub struct TargetSighted {
     pub located_frames: u64,
     /// RMS distance of those locations from the true target (m).
     pub located_rms_m: f64,
+    /// Rows seen this way whose target was in reach ([`in_reach`]).
+    pub reachable_frames: u64,
+    /// RMS distance of the true end effector from the true target over them (m): this way's
+    /// share of `rms_reachable_m`.
+    pub reachable_rms_m: f64,
+    /// RMS distance of the track from the true target at each plan over them (m), as
+    /// `track_rms_m`.
+    pub reachable_track_rms_m: f64,
 }
 
 /// The ways [`sighting`] names, from the best seen to the least.
@@ -322,8 +330,9 @@ pub fn tracking(rows: &[RecordRow], reach: &[Option<f64>], settle_s: f64) -> Opt
     let mut excess = Vec::new();
     let mut vision = Vec::new();
     let mut jitter = Vec::new();
-    // Per way of seeing the target: its rows, the track's errors and the located errors.
-    let mut sighted: BTreeMap<&str, (u64, Vec<f64>, Vec<f64>)> = BTreeMap::new();
+    // Per way of seeing the target: its rows, the track's errors, the located errors, and in
+    // reach the end effector's and the track's errors.
+    let mut sighted: BTreeMap<&str, Sighted> = BTreeMap::new();
     let mut previous: Option<(&RecordRow, bool)> = None;
     let mut before_previous: Option<&RecordRow> = None;
     for &(row, closest) in &after {
@@ -344,17 +353,23 @@ pub fn tracking(rows: &[RecordRow], reach: &[Option<f64>], settle_s: f64) -> Opt
         }
         if let Some(seen) = &row.target_seen {
             let class = sighted.entry(sighting(seen)).or_default();
-            class.0 += 1;
+            class.frames += 1;
             // The track as of its plan, against the true target then: the plan is up to a frame
             // period older than the row.
             if let Some((time, track)) =
                 row.control.as_ref().and_then(|c| Some((c.time, c.target?)))
                 && let Some(truth) = true_target_at(rows, time)
             {
-                class.1.push((track - truth).norm());
+                class.track.push((track - truth).norm());
+                if reach {
+                    class.reachable_track.push((track - truth).norm());
+                }
             }
             if let Some(p) = seen.position {
-                class.2.push((p - target).norm());
+                class.located.push((p - target).norm());
+            }
+            if reach {
+                class.reachable.push(error);
             }
         }
         if let (Some((prev, prev_reach)), Some(before)) = (previous, before_previous)
@@ -386,19 +401,32 @@ pub fn tracking(rows: &[RecordRow], reach: &[Option<f64>], settle_s: f64) -> Opt
         target_seen_frames: vision.len() as u64,
         target_by_sighting: sighted
             .into_iter()
-            .map(|(name, (frames, track, located))| {
+            .map(|(name, c)| {
                 let figures = TargetSighted {
-                    frames,
-                    track_frames: track.len() as u64,
-                    track_rms_m: rms(&track),
-                    located_frames: located.len() as u64,
-                    located_rms_m: rms(&located),
+                    frames: c.frames,
+                    track_frames: c.track.len() as u64,
+                    track_rms_m: rms(&c.track),
+                    located_frames: c.located.len() as u64,
+                    located_rms_m: rms(&c.located),
+                    reachable_frames: c.reachable.len() as u64,
+                    reachable_rms_m: rms(&c.reachable),
+                    reachable_track_rms_m: rms(&c.reachable_track),
                 };
                 (name.to_string(), figures)
             })
             .collect(),
         hold_jitter_rad: rms(&jitter),
     })
+}
+
+/// One way of seeing the target's rows, as [`tracking`] gathers them for [`TargetSighted`].
+#[derive(Default)]
+struct Sighted {
+    frames: u64,
+    track: Vec<f64>,
+    located: Vec<f64>,
+    reachable: Vec<f64>,
+    reachable_track: Vec<f64>,
 }
 
 /// The true target at `time` (s), linearly between the two rows around it (rows in time order);
@@ -669,6 +697,61 @@ mod tests {
         assert!(whole.track_rms_m < 1e-9, "{whole:?}");
         assert_eq!(true_target_at(&rows, -1.0), None);
         assert_eq!(true_target_at(&rows, 1e3), None);
+    }
+
+    #[test]
+    fn each_way_of_seeing_has_its_share_of_the_reachable_error() {
+        use crate::estimate::target::TargetSighting;
+        let sighting = |seen| TargetSighting {
+            seen,
+            centre: None,
+            rim_rms_px: None,
+            regions: 1,
+        };
+        // After 5 s: whole rows with the end effector 0.02 m off, pieces 0.04 m off and the track
+        // 0.01 m off; every other row out of reach.
+        let rows: Vec<RecordRow> = (0..40)
+            .map(|i| {
+                let (time, target) = (4.0 + 0.1 * i as f64, [1.0, 4.0, 5.0]);
+                let (seen, off) = match i % 4 < 2 {
+                    true => (TargetSeen::Located, 0.02),
+                    false => (TargetSeen::Piece, 0.04),
+                };
+                let mut r = row(time, [1.0 + off, 4.0, 5.0], target);
+                r.target_seen = Some(TargetObservation {
+                    position: None,
+                    measurement: None,
+                    sightings: vec![sighting(seen), sighting(TargetSeen::Located)],
+                });
+                if let Some(c) = r.control.as_mut() {
+                    c.target = Some(Point3::new(1.0, 4.0, 5.01));
+                }
+                r
+            })
+            .collect();
+        let reach: Vec<Option<f64>> = (0..40)
+            .map(|i| Some(if i % 2 == 0 { 0.0 } else { 1.0 }))
+            .collect();
+        let t = tracking(&rows, &reach, 5.0).expect("controlled");
+        let (whole, pieces) = (
+            &t.target_by_sighting["whole"],
+            &t.target_by_sighting["pieces"],
+        );
+        // Rows 10..40: 14 whole (7 of them in reach) and 16 pieces (8 in reach).
+        assert_eq!((whole.frames, whole.reachable_frames), (14, 7), "{whole:?}");
+        assert_eq!(
+            (pieces.frames, pieces.reachable_frames),
+            (16, 8),
+            "{pieces:?}"
+        );
+        assert!((whole.reachable_rms_m - 0.02).abs() < 1e-9, "{whole:?}");
+        assert!((pieces.reachable_rms_m - 0.04).abs() < 1e-9, "{pieces:?}");
+        assert!(
+            (pieces.reachable_track_rms_m - 0.01).abs() < 1e-9,
+            "{pieces:?}"
+        );
+        let reachable = (7.0 * 0.02f64.powi(2) + 8.0 * 0.04f64.powi(2)) / 15.0;
+        assert!((t.rms_reachable_m - reachable.sqrt()).abs() < 1e-9, "{t:?}");
     }
 
     #[test]
