@@ -345,15 +345,15 @@ impl JacobianController {
             self.decision = None;
             return None;
         }
-        let local = self.kinematics.solve_ik(goal, q, &self.config.local_ik());
+        let (local, reached) = self.local(goal, q);
         // In reach on its branch: what `solve` gives too, without solving again.
-        if local.converged {
+        if reached {
             self.decision = None;
-            return Some((local.q, false));
+            return Some((local, false));
         }
         // A change is seen through before the next plan.
         if self.swinging {
-            return Some((local.q, false));
+            return Some((local, false));
         }
         if !path.is_empty() {
             let planner = BranchPlanner {
@@ -373,7 +373,7 @@ impl JacobianController {
                 self.decision = None;
                 Some((q, true))
             }
-            _ => Some((local.q, false)),
+            _ => Some((local, false)),
         }
     }
 
